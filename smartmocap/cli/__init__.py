@@ -1,0 +1,1 @@
+"""Command-line interface: ``smartmocap <command>``; one module per command."""

@@ -1,0 +1,71 @@
+"""``smartmocap`` entry point.
+
+Each sub-command lives in its own module under ``smartmocap.cli`` and exposes ``HELP`` (one
+line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules import heavy dependencies
+inside ``run`` so that ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from smartmocap import __version__
+from smartmocap.errors import InputError
+
+# (command, module) in the order ``smartmocap --help`` lists them.
+COMMANDS: list[tuple[str, str]] = [
+    ("inspect", "smartmocap.cli.inspect_cmd"),
+    ("body-model", "smartmocap.cli.body_model_cmd"),
+    ("synth", "smartmocap.cli.synth_cmd"),
+    ("import-bvh", "smartmocap.cli.import_bvh_cmd"),
+    ("import-amass", "smartmocap.cli.import_amass_cmd"),
+    ("train-prior", "smartmocap.cli.train_prior_cmd"),
+]
+
+
+def _available() -> list[tuple[str, object]]:
+    out = []
+    for name, modname in COMMANDS:
+        try:
+            out.append((name, importlib.import_module(modname)))
+        except ModuleNotFoundError as e:  # a command whose module is not installed
+            if e.name != modname:
+                raise
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="smartmocap",
+        description="Human and camera motion from 2D keypoints of uncalibrated cameras.",
+    )
+    parser.add_argument("--version", action="version", version=f"smartmocap {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="<command>")
+    for name, mod in _available():
+        p = sub.add_parser(name, help=mod.HELP, description=(mod.__doc__ or mod.HELP).strip(),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Geometry: rotations, cameras, ground-frame canonicalization, motion features."""

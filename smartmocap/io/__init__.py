@@ -1,0 +1,1 @@
+"""Readers and writers: keypoint JSON folders, cameras.yaml, calibration imports, result.npz."""
