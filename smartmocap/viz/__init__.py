@@ -1,0 +1,1 @@
+"""Visualization: OpenCV mesh rendering and keypoint overlays (``render.py``)."""
