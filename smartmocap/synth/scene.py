@@ -1,0 +1,338 @@
+"""Synthetic multi-camera scenes with ground truth: :func:`make_scene` writes one folder.
+
+Layout of ``<out>/``::
+
+    cameras.yaml                 # input contract (intrinsics, moving flags; no extrinsics)
+    keypoints/<cam>/*.json       # OpenPose JSON: the subject, then the distractor if any
+    images/<cam>/*.png           # only with ``images=True``: the body rendered per camera
+    gt.npz                       # the truth, in the result.npz schema plus the extras below
+    synth_config.yaml            # the resolved configuration that produced the folder
+
+``gt.npz`` holds every ``result.npz`` key (SMPL parameters, joints, keypoints3d in the scene's
+keypoint format, per-frame camera poses, moving flags, frame ids, fps) in the DESIGN.md world
+(ground frame of the subject's first frame), ``kp2d_obs`` (what was written), and:
+``kp2d_clean (C, T, K, 2)`` noiseless projections (NaN where the body has no counterpart),
+``visible (C, T, K)`` in front of the camera, inside the image and not on the far side of the
+head (no nose/eyes on the back of a head, no far ear in profile), ``dropped`` / ``outlier``
+``(C, T, K)`` bool, ``sigma_px (C, T, K)`` the per-axis noise std used, ``image_size (C, 2)``,
+``dist (C, 5)``, ``keypoint_format``, ``rig``, ``world_from_source_R (3, 3)`` /
+``world_from_source_t (3,)`` (source motion world -> truth world), and with a distractor
+``distractor_joints (T, 22, 3)``.
+
+Randomness: one ``numpy.random.SeedSequence(seed)`` spawns independent streams for the motion,
+the rig, the subject's noise and the distractor, so the same configuration gives byte-identical
+files and changing e.g. the noise level leaves the cameras unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from smartmocap import __version__
+from smartmocap.errors import InputError
+from smartmocap.io.formats import get_format
+from smartmocap.synth.motion import (Motion, builtin_motion, canonicalize_motion_params,
+                                     ground_motion, load_amass_motion, pose_body)
+from smartmocap.synth.noise import Detections, NoiseConfig, detector_noise, face_hidden, image_mask
+from smartmocap.synth.rigs import RIGS, Rig, make_rig
+
+MIN_VISIBLE_FRACTION = 0.5
+"""A camera "sees the subject" in a frame when at least this fraction of its keypoints are in view."""
+
+
+@dataclass
+class SynthConfig:
+    """Everything that defines a synthetic scene."""
+
+    out: str
+    """Output folder (the sequence root)."""
+    rig: str = "phones"
+    """Camera rig: one of ``RIGS``."""
+    motion: str | None = None
+    """AMASS-layout ``.npz`` motion; None: the built-in procedural walk."""
+    keypoint_format: str = "BODY_25"
+    """Detector keypoint layout of the written detections (any of the five formats)."""
+    frames: int = 150
+    """Number of frames (an AMASS clip shorter than this is used whole)."""
+    fps: float = 30.0
+    """Frame rate of the scene (AMASS clips are resampled to it)."""
+    noise_px: float = 2.0
+    """Pixel noise std (per axis) of a confidence-1 keypoint; scaled by 1/confidence."""
+    drop: float = 0.02
+    """Probability that a visible keypoint is dropped."""
+    outliers: float = 0.01
+    """Probability that a kept keypoint is an outlier (50-200 px off)."""
+    distractor: bool = False
+    """Add a second person walking elsewhere in the scene (second entry in ``people``)."""
+    seed: int = 0
+    """Seed of every random choice."""
+    images: bool = False
+    """Also render simple images of the body per camera (``images/<cam>/*.png``)."""
+    num_cameras: int = 4
+    """Number of cameras of the ``static-ring`` rig (other rigs have a fixed count)."""
+    body_model: str = "standin"
+    """Body model spec for ``load_body_model`` (``standin`` or a model file/folder)."""
+    overwrite: bool = False
+    """Replace an existing scene in ``out``."""
+
+
+@dataclass
+class SceneSummary:
+    """What :func:`make_scene` produced."""
+
+    out: Path
+    num_frames: int
+    camera_names: list[str]
+    moving: list[bool]
+    seen_fraction: list[float] = field(default_factory=list)
+    """Per camera: fraction of frames in which it sees the subject."""
+    detected_fraction: list[float] = field(default_factory=list)
+    """Per camera: fraction of (frame, keypoint) entries written with confidence > 0."""
+
+
+# ---------------------------------------------------------------------------------------------
+def validate_config(cfg: SynthConfig) -> None:
+    """InputError for any bad setting, before any work."""
+    if cfg.rig not in RIGS:
+        raise InputError(None, f"unknown rig {cfg.rig!r}; known rigs: {', '.join(RIGS)}")
+    try:
+        get_format(cfg.keypoint_format)
+    except ValueError as e:
+        raise InputError(None, str(e)) from None
+    if int(cfg.frames) < 1:
+        raise InputError(None, f"--frames must be >= 1, got {cfg.frames}")
+    if not (np.isfinite(cfg.fps) and cfg.fps > 0):
+        raise InputError(None, f"--fps must be positive, got {cfg.fps}")
+    if cfg.rig == "static-ring" and int(cfg.num_cameras) < 1:
+        raise InputError(None, f"--cameras must be >= 1, got {cfg.num_cameras}")
+    try:
+        NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers).validate()
+    except ValueError as e:
+        raise InputError(None, str(e).replace("noise_px", "--noise-px")) from None
+    if cfg.motion is not None and not Path(cfg.motion).is_file():
+        raise InputError(cfg.motion, "motion file not found")
+    out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "output path exists and is not a folder")
+    if not cfg.overwrite:
+        for name in ("cameras.yaml", "gt.npz", "synth_config.yaml", "keypoints", "images"):
+            if (out / name).exists():
+                raise InputError(out / name, "already exists; pass --overwrite to replace the scene")
+
+
+def _load_motion(cfg: SynthConfig, body_model, rng: np.random.Generator) -> tuple[Motion, str]:
+    if cfg.motion is None:
+        m = builtin_motion(int(cfg.frames), float(cfg.fps), rng=rng)
+        return ground_motion(m, body_model, per_frame=True), "builtin"
+    m = load_amass_motion(cfg.motion, float(cfg.fps))
+    m = m.slice(0, min(int(cfg.frames), m.num_frames))
+    return ground_motion(m, body_model, per_frame=False), str(cfg.motion)
+
+
+def _body_points(body_model, regressor, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """``joints (T, 22, 3)``, ``keypoints3d (T, K, 3)`` (NaN: no counterpart), float64."""
+    from smartmocap.geometry import rotations as rot
+
+    T = motion.num_frames
+    f32 = torch.float32
+    with torch.no_grad():
+        joints, points = body_model.joints_and_points(
+            torch.as_tensor(motion.betas, dtype=f32).expand(T, -1),
+            rot.axis_angle_to_matrix(torch.as_tensor(motion.global_orient, dtype=f32)),
+            rot.axis_angle_to_matrix(torch.as_tensor(motion.body_pose, dtype=f32).reshape(T, 21, 3)),
+            torch.as_tensor(motion.transl, dtype=f32),
+            regressor.vertex_ids,
+        )
+        kp3d = regressor(joints, points)
+    return joints.double().numpy(), kp3d.double().numpy()
+
+
+def _project(points_w: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """``points_w (T, K, 3)`` -> ``uv (C, T, K, 2)``, ``depth (C, T, K)`` with the rig's cameras."""
+    from smartmocap.geometry.cameras import project
+
+    f64 = torch.float64
+    uv, depth = project(torch.as_tensor(points_w, dtype=f64)[None], torch.as_tensor(rig.R_w2c, dtype=f64),
+                        torch.as_tensor(rig.t_w2c, dtype=f64), torch.as_tensor(rig.K, dtype=f64)[:, None])
+    uv, depth = uv.numpy(), depth.numpy()
+    nan = ~np.isfinite(points_w).all(-1)[None]  # (1, T, K)
+    uv[np.broadcast_to(nan, depth.shape)] = np.nan
+    depth = np.where(nan, np.nan, depth)
+    return uv, depth
+
+
+def seen_frames(in_view: np.ndarray, has_counterpart: np.ndarray) -> np.ndarray:
+    """``(C, T)`` bool: frames where a camera sees >= ``MIN_VISIBLE_FRACTION`` of the keypoints.
+
+    ``in_view (C, T, K)``, ``has_counterpart (K,)`` (keypoints the body model provides).
+    """
+    n = max(int(has_counterpart.sum()), 1)
+    return (in_view & has_counterpart).sum(-1) >= MIN_VISIBLE_FRACTION * n
+
+
+def check_rig_sees_subject(seen: np.ndarray, names: list[str], rig: str) -> None:
+    """InputError when a camera sees the subject in no frame. ``seen (C, T)`` bool."""
+    blind = [n for n, s in zip(names, seen) if not s.any()]
+    if blind:
+        raise InputError(None, f"rig {rig!r}: camera(s) {', '.join(blind)} never see the subject "
+                               f"(fewer than {MIN_VISIBLE_FRACTION:.0%} of the keypoints in view in every frame)")
+
+
+def _pelvis_depth_in_view(pelvis_w: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """``pelvis_w (T, 3)`` -> depth ``(C, T)`` and whether it is inside the image ``(C, T)``."""
+    uv, depth = _project(pelvis_w[:, None], rig)
+    return depth[..., 0], image_mask(uv, depth, rig.image_size)[..., 0]
+
+
+def _distractor_motion(subject_pelvis: np.ndarray, rig: Rig, fps: float, body_model,
+                       rng: np.random.Generator, tries: int = 64) -> Motion:
+    """A second person walking elsewhere in the scene.
+
+    Candidates walk past the subject's area at a random distance and direction; the first one
+    that never comes within 1.5 m of the subject, is seen by some camera, and wherever a camera
+    sees it is at least 1.25 x farther from that camera than the subject (so it looks smaller,
+    as a bystander would) is taken; otherwise the candidate best at this.
+    """
+    T = len(subject_pelvis)
+    centre = 0.5 * (subject_pelvis[:, :2].min(0) + subject_pelvis[:, :2].max(0))
+    radius = float(np.linalg.norm(subject_pelvis[:, :2] - centre, axis=-1).max())
+    depth_s, _ = _pelvis_depth_in_view(subject_pelvis, rig)
+    best, best_score = None, -np.inf
+    for _ in range(tries):
+        az = rng.uniform(0, 2 * np.pi)
+        dist = radius + rng.uniform(1.5, 8.0)
+        start = centre + dist * np.array([np.cos(az), np.sin(az)])
+        heading = az + rng.choice([0.0, np.pi]) + rng.uniform(-0.3, 0.3)  # roughly tangential
+        m = builtin_motion(T, fps, rng=rng, speed=1.0, turn_deg=60.0, start_xy=tuple(start), heading0=heading)
+        pelvis = np.concatenate([m.transl[:, :2], np.full((T, 1), 0.9)], -1)
+        gap = float(np.linalg.norm(pelvis[:, :2] - subject_pelvis[:, :2], axis=-1).min())
+        depth_d, seen = _pelvis_depth_in_view(pelvis, rig)
+        ratio = float((depth_d / depth_s)[seen].min()) if seen.any() else 0.0
+        score = min(ratio / 1.25, 1.0) + min(gap / 1.5, 1.0)
+        if score > best_score:
+            best, best_score = m, score
+        if score >= 2.0:
+            break
+    return ground_motion(best, body_model, per_frame=True)
+
+
+def _render_images(out: Path, rig: Rig, bodies_w: list[np.ndarray], faces: np.ndarray,
+                   frame_ids: np.ndarray, progress: bool) -> None:
+    """``images/<cam>/<cam>_<frame:012d>.png``: the bodies (subject first, ``(T, V, 3)`` each)
+    rendered with each camera on a grey background."""
+    import cv2
+    from tqdm import tqdm
+
+    from smartmocap.viz.render import render_mesh
+
+    colors = [(0.72, 0.75, 0.85), (0.85, 0.62, 0.45)]
+    bar = tqdm(total=len(rig.names) * len(frame_ids), desc="rendering", unit="img", disable=not progress)
+    for c, name in enumerate(rig.names):
+        folder = out / "images" / name
+        folder.mkdir(parents=True, exist_ok=True)
+        size = (int(rig.image_size[c, 0]), int(rig.image_size[c, 1]))
+        for t, fid in enumerate(frame_ids):
+            img = None
+            # farther body first so the nearer one is painted over it
+            depth = [float((rig.R_w2c[c, t] @ b[t].mean(0) + rig.t_w2c[c, t])[2]) for b in bodies_w]
+            for i in sorted(range(len(bodies_w)), key=lambda i: -depth[i]):
+                img = render_mesh(bodies_w[i][t], faces, rig.K[c], size, rig.R_w2c[c, t], rig.t_w2c[c, t],
+                                  color=colors[i % len(colors)], background=(96, 96, 96) if img is None else img)
+            cv2.imwrite(str(folder / f"{name}_{int(fid):012d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+            bar.update(1)
+    bar.close()
+
+
+def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
+    """Generate the scene described by ``cfg`` and write it to ``cfg.out`` (module docstring)."""
+    from smartmocap.body.keypoints import KeypointRegressor
+    from smartmocap.body.model import load_body_model
+    from smartmocap.io.cameras_yaml import CameraSpec, SequenceConfig
+    from smartmocap.io.results import save_result
+    from smartmocap.io.sequence import write_sequence
+
+    validate_config(cfg)
+    fmt = get_format(cfg.keypoint_format)
+    body_model = load_body_model(cfg.body_model)
+    streams = np.random.SeedSequence(int(cfg.seed)).spawn(5)
+    rng_motion, rng_rig, rng_noise, rng_distractor, rng_dnoise = (np.random.default_rng(s) for s in streams)
+
+    # Subject motion in the truth world.
+    motion_src, source = _load_motion(cfg, body_model, rng_motion)
+    motion, R_can, t_can = canonicalize_motion_params(motion_src, body_model)
+    regressor = KeypointRegressor(body_model, fmt.name)
+    joints_w, kp3d_w = _body_points(body_model, regressor, motion)
+    T = motion.num_frames
+    has_counterpart = np.isfinite(kp3d_w).all(-1).all(0)  # (K,)
+
+    # Cameras and what they see.
+    rig = make_rig(cfg.rig, joints_w[:, 0], motion.fps, rng_rig, num_cameras=int(cfg.num_cameras))
+    kp2d_clean, depth = _project(kp3d_w, rig)
+    in_view = image_mask(kp2d_clean, depth, rig.image_size) & ~face_hidden(kp3d_w, fmt.names, rig.centers_w)
+    seen = seen_frames(in_view, has_counterpart)
+    check_rig_sees_subject(seen, rig.names, cfg.rig)
+    noise_cfg = NoiseConfig(noise_px=float(cfg.noise_px), drop=float(cfg.drop), outliers=float(cfg.outliers))
+    det: Detections = detector_noise(kp2d_clean, in_view, noise_cfg, rng_noise)
+
+    distractor_obs = distractor_joints = distractor_motion = None
+    if cfg.distractor:
+        distractor_motion = _distractor_motion(joints_w[:, 0], rig, motion.fps, body_model, rng_distractor)
+        distractor_joints, d_kp3d = _body_points(body_model, regressor, distractor_motion)
+        d_uv, d_depth = _project(d_kp3d, rig)
+        d_view = image_mask(d_uv, d_depth, rig.image_size) & ~face_hidden(d_kp3d, fmt.names, rig.centers_w)
+        distractor_obs = detector_noise(d_uv, d_view, noise_cfg, rng_dnoise).kp2d_obs
+
+    # Write the sequence folder.
+    out = Path(cfg.out)
+    frame_ids = np.arange(T, dtype=np.int64)
+    dist = np.zeros((len(rig.names), 5))
+    cams = {
+        name: CameraSpec(name=name, image_size=(int(rig.image_size[c, 0]), int(rig.image_size[c, 1])),
+                         K=rig.K[c].copy(), dist=dist[c].copy(), moving=bool(rig.moving[c]))
+        for c, name in enumerate(rig.names)
+    }
+    if cfg.overwrite and (out / "images").is_dir():  # images of the scene being replaced
+        for png in sorted((out / "images").glob("*/*.png")):
+            png.unlink()
+    write_sequence(out, SequenceConfig(fps=float(motion.fps), keypoint_format=fmt.name, cameras=cams),
+                   det.kp2d_obs, frame_ids, overwrite=cfg.overwrite, distractors=distractor_obs)
+
+    gt = {
+        "betas": motion.betas, "global_orient": motion.global_orient, "body_pose": motion.body_pose,
+        "transl": motion.transl, "joints": joints_w[:, :22], "keypoints3d": kp3d_w,
+        "camera_names": np.asarray(rig.names), "K": rig.K, "R_w2c": rig.R_w2c, "t_w2c": rig.t_w2c,
+        "moving": rig.moving, "frame_ids": frame_ids, "fps": np.float32(motion.fps),
+        "kp2d_obs": det.kp2d_obs,
+        "kp2d_clean": kp2d_clean.astype(np.float32), "visible": in_view, "dropped": det.dropped,
+        "outlier": det.outlier, "sigma_px": det.sigma_px, "image_size": rig.image_size,
+        "dist": dist.astype(np.float32), "keypoint_format": np.asarray(fmt.name), "rig": np.asarray(cfg.rig),
+        "world_from_source_R": R_can.astype(np.float32), "world_from_source_t": t_can.astype(np.float32),
+    }
+    if distractor_joints is not None:
+        gt["distractor_joints"] = distractor_joints[:, :22].astype(np.float32)
+    save_result(out / "gt.npz", gt, overwrite=cfg.overwrite)
+
+    if cfg.images:
+        bodies = [pose_body(body_model, motion, return_vertices=True).vertices.double().numpy()]
+        if distractor_motion is not None:
+            bodies.append(pose_body(body_model, distractor_motion, return_vertices=True).vertices.double().numpy())
+        _render_images(out, rig, bodies, body_model.faces.cpu().numpy(), frame_ids, progress)
+
+    resolved = asdict(cfg)
+    resolved.update({
+        "keypoint_format": fmt.name, "frames": T, "fps": float(motion.fps), "motion_source": source,
+        "cameras": [{"name": n, "moving": bool(m), "image_size": [int(v) for v in s]}
+                    for n, m, s in zip(rig.names, rig.moving, rig.image_size)],
+        "smartmocap_version": __version__,
+    })
+    (out / "synth_config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False), encoding="utf-8")
+
+    kept = det.kp2d_obs[..., 2] > 0
+    return SceneSummary(out=out, num_frames=T, camera_names=list(rig.names), moving=[bool(m) for m in rig.moving],
+                        seen_fraction=[float(v) for v in seen.mean(-1)],
+                        detected_fraction=[float(v) for v in kept.reshape(len(rig.names), -1).mean(-1)])
