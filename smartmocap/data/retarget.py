@@ -1,0 +1,481 @@
+"""Retarget a BVH skeleton onto the body model (shape, joint rotations, root translation).
+
+A joint mapping (YAML, see ``presets/bandai.yaml``) names, for SMPL joints, the BVH joint (or a
+blend of BVH joints) at the same place. Per clip:
+
+1. BVH forward kinematics in the file's axes, then the world: ``x_w = M @ x_bvh * units_to_m``
+   with ``M`` the change of axes to Z up (for ``up_axis: Y`` the rotation of +90 deg about X,
+   ``(x, y, z) -> (x, -z, y)``); global BVH rotations become ``M @ R_bvh``. Resampled to
+   ``fps`` (slerp / linear) when the file has another frame rate.
+2. Shape: betas fitted to the mapped bone lengths (median over the clip), with a small prior.
+3. Initialization, per frame and analytically: every joint's global orientation is its parent's
+   times the smallest rotation that points its bone(s) at the mapped descendant(s) (Kabsch for
+   several). From it a fixed per-joint rest-offset correction ``C_j`` (a rotation) is found so that
+   ``G_j ~ (M R_bvh_j) C_j`` over the clip; joints whose orientation positions do not observe
+   (head, wrists, toes) take their parent's correction.
+4. Joint rotations (6D) and root translation of all frames at once (Adam): squared joint
+   position error + ``w_orient`` * distance to the corrected BVH orientations (fixes twist and
+   end joints) + ``w_prior`` * local rotation of joints without a BVH counterpart toward zero
+   + ``w_smooth`` * joint acceleration.
+5. Floor at z = 0 (:func:`smartmocap.data.amass.estimate_floor` on the fitted toes).
+
+The residual reported is, per frame, the mean distance (cm) between the mapped body joints and
+their BVH targets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from torch import Tensor
+
+from smartmocap.body.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_BODY_JOINTS, PARENTS
+from smartmocap.data.amass import (TOE_JOINTS, AmassClip, FloorConfig, estimate_floor, resample_linear,
+                                   resample_rotations, sole_offset)
+from smartmocap.data.bvh import Bvh, bvh_positions
+from smartmocap.errors import InputError
+from smartmocap.geometry import rotations as rot
+
+PRESET_DIR = Path(__file__).resolve().parent / "presets"
+PRESETS = ("bandai", "cmu")
+
+
+# ---------------------------------------------------------------------------------------------
+# Joint mapping
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class JointTarget:
+    """One SMPL joint's target in the BVH."""
+
+    smpl: int
+    """SMPL joint index (0..21)."""
+    blend: dict[str, float]
+    """BVH joint name -> weight of its position (weights sum to 1)."""
+    weight: float = 1.0
+    """Weight of this joint's position error."""
+    orient: str | None = None
+    """BVH joint whose global rotation this joint follows (None: positions only)."""
+
+
+@dataclass
+class JointMapping:
+    """A BVH skeleton -> SMPL joint mapping (one preset YAML)."""
+
+    name: str
+    """Preset or file name."""
+    up_axis: str
+    """The BVH's up axis: Y or Z."""
+    units_to_m: float
+    """Metres per BVH unit (0.01 for centimetres)."""
+    targets: list[JointTarget]
+    """Mapped SMPL joints."""
+    unmapped: list[str] = field(default_factory=list)
+    """SMPL joints with no BVH counterpart (documentation; they get the zero-rotation prior)."""
+    source: str = ""
+    """Where the mapping was read from."""
+
+    def bvh_joints(self) -> set[str]:
+        return {n for t in self.targets for n in t.blend} | {t.orient for t in self.targets if t.orient}
+
+    def check(self, bvh: Bvh, path: str | Path) -> None:
+        """Raise :class:`InputError` naming the BVH when it lacks a mapped joint."""
+        missing = sorted(self.bvh_joints() - set(bvh.names))
+        if missing:
+            raise InputError(path, f"joint mapping {self.name!r} names joint(s) {', '.join(missing)} "
+                                   f"which this BVH lacks (it has: {', '.join(bvh.names)})")
+
+
+def _mapping_from_dict(d: Any, source: Path) -> JointMapping:
+    if not isinstance(d, dict) or not isinstance(d.get("joints"), dict):
+        raise InputError(source, "joint mapping must be a mapping with a 'joints:' table "
+                                 "(SMPL joint -> BVH joint)")
+    up = str(d.get("up_axis", "Y")).upper()
+    if up not in ("Y", "Z"):
+        raise InputError(source, f"up_axis must be Y or Z (got {up!r})")
+    try:
+        units = float(d.get("units_to_m", 0.01))
+    except (TypeError, ValueError):
+        raise InputError(source, "units_to_m must be a number") from None
+    if not (units > 0 and math.isfinite(units)):
+        raise InputError(source, f"units_to_m must be positive (got {units})")
+    targets = []
+    for smpl_name, spec in d["joints"].items():
+        if smpl_name not in JOINT_INDEX or JOINT_INDEX[smpl_name] >= NUM_BODY_JOINTS:
+            raise InputError(source, f"unknown SMPL body joint {smpl_name!r} (known: {', '.join(JOINT_NAMES[:22])})")
+        weight, orient = 1.0, None
+        if isinstance(spec, str):
+            blend, orient = {spec: 1.0}, spec
+        elif isinstance(spec, dict) and "bvh" in spec:
+            b = spec["bvh"]
+            if isinstance(b, str):
+                blend, orient = {b: 1.0}, b
+            elif isinstance(b, dict) and b:
+                blend = {str(k): float(v) for k, v in b.items()}
+            else:
+                raise InputError(source, f"{smpl_name}: 'bvh' must be a joint name or {{name: weight}}")
+            weight = float(spec.get("weight", 1.0))
+            if "orient" in spec:
+                orient = spec["orient"] if spec["orient"] else None
+        else:
+            raise InputError(source, f"{smpl_name}: expected a BVH joint name or {{bvh: ..., weight: ...}}")
+        total = sum(blend.values())
+        if total <= 0 or weight < 0:
+            raise InputError(source, f"{smpl_name}: weights must be positive")
+        targets.append(JointTarget(JOINT_INDEX[smpl_name], {k: v / total for k, v in blend.items()},
+                                   weight, None if orient is None else str(orient)))
+    if not any(t.smpl == 0 for t in targets):
+        raise InputError(source, "the mapping must map 'pelvis' (the root)")
+    unmapped = [str(u) for u in d.get("unmapped", [])]
+    return JointMapping(str(d.get("name", source.stem)), up, units, targets, unmapped, str(source))
+
+
+def load_mapping(spec: str | Path) -> JointMapping:
+    """A preset name (``bandai``, ``cmu``) or a YAML path -> :class:`JointMapping`."""
+    path = PRESET_DIR / f"{spec}.yaml" if str(spec) in PRESETS else Path(spec)
+    if not path.is_file():
+        raise InputError(path, f"joint mapping not found (presets: {', '.join(PRESETS)}, or a YAML file)")
+    try:
+        d = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(path, f"invalid YAML: {e}") from None
+    return _mapping_from_dict(d, path)
+
+
+def mapping_to_dict(m: JointMapping) -> dict[str, Any]:
+    """The YAML-able form of a mapping (as :func:`load_mapping` reads it)."""
+    joints: dict[str, Any] = {}
+    for t in m.targets:
+        name = JOINT_NAMES[t.smpl]
+        if len(t.blend) == 1 and t.weight == 1.0 and t.orient == next(iter(t.blend)):
+            joints[name] = t.orient
+        else:
+            joints[name] = {"bvh": dict(t.blend), "weight": t.weight, "orient": t.orient}
+    return {"name": m.name, "up_axis": m.up_axis, "units_to_m": m.units_to_m, "joints": joints,
+            "unmapped": list(m.unmapped)}
+
+
+def axes_to_zup(up_axis: str) -> Tensor:
+    """Change of axes from the BVH frame to our Z-up world. ``-> (3, 3)`` float64 rotation."""
+    if up_axis == "Y":  # +90 deg about X: y -> z, z -> -y
+        return torch.tensor([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]], dtype=torch.float64)
+    return torch.eye(3, dtype=torch.float64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Config and result
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class RetargetConfig:
+    """Retargeting fit settings."""
+
+    fps: float = 30.0
+    """Output frame rate (the BVH is resampled to it)."""
+    shape_iters: int = 150
+    """Adam iterations of the bone-length shape fit."""
+    shape_prior: float = 1e-3
+    """Weight of |betas|^2 in the shape fit (bone length errors in metres)."""
+    pose_iters: int = 250
+    """Adam iterations of the pose fit."""
+    lr: float = 0.01
+    """Adam learning rate of the pose fit (6D and translation)."""
+    w_orient: float = 1e-3
+    """Weight of the squared Frobenius distance to the corrected BVH global rotations."""
+    w_prior: float = 1e-3
+    """Weight pulling local rotations of joints without a BVH orientation toward zero."""
+    w_smooth: float = 0.1
+    """Weight of the squared joint acceleration (metres per frame^2)."""
+    w_dir: float = 1.0
+    """Weight of the scale-free bone-direction term: squared distance between the unit vectors
+    from each mapped joint's nearest mapped ancestor to it, body vs BVH (times both weights)."""
+    floor: FloorConfig = field(default_factory=FloorConfig)
+    """Floor detection on the fitted toes."""
+
+
+@dataclass
+class RetargetResult:
+    """A retargeted clip and its fit quality."""
+
+    clip: AmassClip
+    """The motion, AMASS layout, floor at z = 0 (``extra`` holds the per-frame residual)."""
+    residual_cm: np.ndarray
+    """(N,) mean joint distance to the BVH targets per frame, cm (position weights)."""
+    direction_deg: np.ndarray
+    """(N,) mean angle between body and BVH bone directions per frame, degrees."""
+    joints_w: np.ndarray
+    """(N, 24, 3) fitted joints, world (floor at 0)."""
+    targets_w: np.ndarray
+    """(N, M, 3) BVH targets, world (same shift)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry helpers
+# ---------------------------------------------------------------------------------------------
+def _project_so3(A: Tensor) -> Tensor:
+    """Nearest rotation. ``(..., 3, 3) -> (..., 3, 3)``."""
+    U, _, Vh = torch.linalg.svd(A)
+    d = torch.det(U @ Vh)
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
+    return U @ D @ Vh
+
+
+def _min_rotation(a: Tensor, b: Tensor) -> Tensor:
+    """Smallest rotation taking direction ``a`` to ``b``. ``(..., 3), (..., 3) -> (..., 3, 3)``."""
+    a = torch.nn.functional.normalize(a, dim=-1)
+    b = torch.nn.functional.normalize(b, dim=-1)
+    v = torch.cross(a, b, dim=-1)
+    s = v.norm(dim=-1, keepdim=True)
+    c = (a * b).sum(-1, keepdim=True)
+    ang = torch.atan2(s, c)
+    axis = v / s.clamp_min(1e-12)
+    return rot.axis_angle_to_matrix(axis * ang)
+
+
+def _kabsch(a: Tensor, b: Tensor) -> Tensor:
+    """Rotation Q minimizing sum |Q a_k - b_k|^2. ``(..., K, 3), (..., K, 3) -> (..., 3, 3)``."""
+    H = b.transpose(-1, -2) @ a  # sum_k b_k a_k^T
+    return _project_so3(H)
+
+
+def _children(parents: tuple[int, ...]) -> dict[int, list[int]]:
+    ch: dict[int, list[int]] = {j: [] for j in range(len(parents))}
+    for j, p in enumerate(parents):
+        if p >= 0:
+            ch[p].append(j)
+    return ch
+
+
+def _first_mapped(j: int, mapped: set[int], children: dict[int, list[int]]) -> list[int]:
+    """The nearest mapped descendant along each child branch of ``j``."""
+    out = []
+    for c in children[j]:
+        stack = [c]
+        while stack:
+            k = stack.pop(0)
+            if k in mapped:
+                out.append(k)
+            else:
+                stack.extend(children[k])
+    return out
+
+
+def init_global_rotations(rest: Tensor, targets: Tensor, mapped: list[int]) -> Tensor:
+    """Analytic per-frame global orientations of the 22 body joints.
+
+    ``rest (22, 3)`` rest joints, ``targets (N, M, 3)`` world positions of the ``mapped`` SMPL
+    joints -> ``G (N, 22, 3, 3)``. Each joint rotates its parent's frame by the smallest rotation
+    (Kabsch for several branches) that points its rest bones at the mapped descendants.
+    """
+    parents = PARENTS[:NUM_BODY_JOINTS]
+    children = _children(parents)
+    mset = set(mapped)
+    col = {j: k for k, j in enumerate(mapped)}
+    n = targets.shape[0]
+    eye = torch.eye(3, dtype=targets.dtype).expand(n, 3, 3)
+    G: list[Tensor | None] = [None] * NUM_BODY_JOINTS
+    P: list[Tensor | None] = [None] * NUM_BODY_JOINTS  # posed position estimate
+    for j in range(NUM_BODY_JOINTS):
+        p = parents[j]
+        Gp = eye if p < 0 else G[p]
+        if j in mset:
+            P[j] = targets[:, col[j]]
+        else:
+            P[j] = P[p] + (Gp @ (rest[j] - rest[p])[:, None])[..., 0]
+        desc = _first_mapped(j, mset, children)
+        if not desc:
+            G[j] = Gp
+            continue
+        a = torch.stack([(Gp @ (rest[d] - rest[j])[:, None])[..., 0] for d in desc], -2)
+        b = torch.stack([targets[:, col[d]] - P[j] for d in desc], -2)
+        Q = _min_rotation(a[:, 0], b[:, 0]) if len(desc) == 1 else _kabsch(a, b)
+        G[j] = Q @ Gp
+    return torch.stack(G, -3)  # type: ignore[arg-type]
+
+
+def local_from_global(G: Tensor) -> Tensor:
+    """``(..., 22, 3, 3)`` global -> local rotations (``L_j = G_parent^T G_j``)."""
+    parents = PARENTS[:NUM_BODY_JOINTS]
+    L = [G[..., 0, :, :]] + [G[..., p, :, :].transpose(-1, -2) @ G[..., j, :, :]
+                             for j, p in enumerate(parents) if p >= 0]
+    return torch.stack(L, -3)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fit
+# ---------------------------------------------------------------------------------------------
+def bvh_world(bvh: Bvh, mapping: JointMapping, fps: float) -> tuple[Tensor, Tensor]:
+    """BVH joints in the metric Z-up world at ``fps``: ``(pos (N, Jb, 3), R_global (N, Jb, 3, 3))``."""
+    pos, Rg = bvh_positions(bvh)
+    M = axes_to_zup(mapping.up_axis)
+    pos = (M @ pos[..., None])[..., 0] * mapping.units_to_m
+    Rg = M @ Rg
+    if abs(bvh.fps - fps) > 1e-3:
+        pos = resample_linear(pos, bvh.fps, fps)
+        Rg = resample_rotations(Rg, bvh.fps, fps)
+    return pos, Rg
+
+
+def _targets(pos: Tensor, bvh: Bvh, mapping: JointMapping) -> Tensor:
+    """``(N, Jb, 3) -> (N, M, 3)`` mapped target positions."""
+    cols = []
+    for t in mapping.targets:
+        cols.append(sum(w * pos[:, bvh.joint_index(n)] for n, w in t.blend.items()))
+    return torch.stack(cols, 1)
+
+
+def mapped_bones(mapping: JointMapping) -> list[tuple[int, int, float]]:
+    """``(joint, nearest mapped ancestor, weight)`` for every mapped non-root joint (SMPL ids)."""
+    col = {t.smpl: t.weight for t in mapping.targets}
+    out = []
+    for j in col:
+        p = PARENTS[j]
+        while p >= 0 and p not in col:
+            p = PARENTS[p]
+        if p >= 0:
+            out.append((j, p, min(col[j], col[p])))
+    return out
+
+
+def fit_shape(body_model: Any, targets: Tensor, mapping: JointMapping, cfg: RetargetConfig) -> Tensor:
+    """Betas ``(B,)`` matching the median mapped bone lengths of ``targets (N, M, 3)``."""
+    mapped = [t.smpl for t in mapping.targets]
+    col = {j: k for k, j in enumerate(mapped)}
+    pairs, lengths, weights = [], [], []
+    for j, p, wb in mapped_bones(mapping):
+        L = (targets[:, col[j]] - targets[:, col[p]]).norm(dim=-1).median()
+        pairs.append((j, p))
+        lengths.append(L)
+        weights.append(wb)
+    dtype = body_model.v_template.dtype
+    betas = torch.zeros(body_model.num_betas, dtype=dtype, requires_grad=True)
+    if not pairs:
+        return betas.detach()
+    jj = torch.tensor([a for a, _ in pairs])
+    pp = torch.tensor([b for _, b in pairs])
+    L_t = torch.stack(lengths).to(dtype)
+    W = torch.tensor(weights, dtype=dtype)
+    opt = torch.optim.Adam([betas], lr=0.05)
+    for _ in range(cfg.shape_iters):
+        opt.zero_grad()
+        rest = body_model.rest_joints(betas)
+        L = (rest[jj] - rest[pp]).norm(dim=-1)
+        loss = (W * (L - L_t) ** 2).sum() + cfg.shape_prior * (betas ** 2).sum()
+        loss.backward()
+        opt.step()
+    return betas.detach()
+
+
+def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConfig = RetargetConfig(),
+             path: str | Path = "<bvh>") -> RetargetResult:
+    """Fit the body model to one BVH clip (see the module docstring)."""
+    mapping.check(bvh, path)
+    dtype = body_model.v_template.dtype
+    pos64, Rb64 = bvh_world(bvh, mapping, cfg.fps)
+    targets = _targets(pos64, bvh, mapping).to(dtype)  # (N, M, 3)
+    n = targets.shape[0]
+    mapped = [t.smpl for t in mapping.targets]
+    wpos = torch.tensor([t.weight for t in mapping.targets], dtype=dtype)
+
+    betas = fit_shape(body_model, targets, mapping, cfg)
+    with torch.no_grad():
+        rest = body_model.rest_joints(betas)[:NUM_BODY_JOINTS]
+    G0 = init_global_rotations(rest.double(), targets.double(), mapped)  # (N, 22, 3, 3)
+
+    # Fixed per-joint rest-offset corrections C_j: G_j ~ R_bvh_j C_j.
+    children = _children(PARENTS[:NUM_BODY_JOINTS])
+    mset = set(mapped)
+    orient_src = {t.smpl: bvh.joint_index(t.orient) for t in mapping.targets if t.orient}
+    C: dict[int, Tensor] = {}
+    for j in range(NUM_BODY_JOINTS):
+        if j not in orient_src:
+            continue
+        if _first_mapped(j, mset, children):
+            Rb = Rb64[:, orient_src[j]]
+            C[j] = _project_so3((Rb.transpose(-1, -2) @ G0[:, j]).sum(0))
+        else:  # orientation not observed by positions: its parent's correction
+            p = PARENTS[j]
+            while p >= 0 and p not in C:
+                p = PARENTS[p]
+            if p >= 0:
+                C[j] = C[p]
+    oj = sorted(C)
+    O_t = torch.stack([Rb64[:, orient_src[j]] @ C[j] for j in oj], 1)  # (N, |oj|, 3, 3)
+    G_ws = G0.clone()
+    for k, j in enumerate(oj):
+        G_ws[:, j] = O_t[:, k]
+    L0 = local_from_global(G_ws).to(dtype)
+    O_t = O_t.to(dtype)
+    free = [j for j in range(1, NUM_BODY_JOINTS) if j not in C]
+
+    d6 = rot.matrix_to_rot6d(L0).clone().requires_grad_(True)
+    with torch.no_grad():
+        eye = torch.eye(3, dtype=dtype)
+        j0 = body_model(betas, L0[:, 0], L0[:, 1:], torch.zeros(n, 3, dtype=dtype), return_vertices=False).joints
+        transl0 = targets[:, mapped.index(0)] - j0[:, 0]
+    transl = transl0.clone().requires_grad_(True)
+    opt = torch.optim.Adam([d6, transl], lr=cfg.lr)
+    oj_t = torch.tensor(oj, dtype=torch.long)
+    mp_t = torch.tensor(mapped, dtype=torch.long)
+    bones = mapped_bones(mapping)
+    bj = torch.tensor([b[0] for b in bones], dtype=torch.long)
+    bp = torch.tensor([b[1] for b in bones], dtype=torch.long)
+    bw = torch.tensor([b[2] for b in bones], dtype=dtype)
+    col = {j: k for k, j in enumerate(mapped)}
+    dir_t = torch.nn.functional.normalize(targets[:, [col[b[0]] for b in bones]]
+                                          - targets[:, [col[b[1]] for b in bones]], dim=-1)
+
+    def objective() -> tuple[Tensor, Tensor]:
+        R = rot.rot6d_to_matrix(d6)
+        out = body_model(betas, R[:, 0], R[:, 1:], transl, return_vertices=False)
+        J = out.joints
+        err = ((J[:, mp_t] - targets) ** 2).sum(-1)  # (N, M)
+        loss = (err * wpos).sum() / n
+        if bones and cfg.w_dir > 0:
+            d = torch.nn.functional.normalize(J[:, bj] - J[:, bp], dim=-1)
+            loss = loss + cfg.w_dir * ((((d - dir_t) ** 2).sum(-1)) * bw).sum() / n
+        if oj:
+            loss = loss + cfg.w_orient * ((out.R_global[:, oj_t] - O_t) ** 2).sum() / n
+        if free:
+            loss = loss + cfg.w_prior * ((R[:, free] - eye) ** 2).sum() / n
+        if n >= 3 and cfg.w_smooth > 0:
+            acc = J[2:, :NUM_BODY_JOINTS] - 2 * J[1:-1, :NUM_BODY_JOINTS] + J[:-2, :NUM_BODY_JOINTS]
+            loss = loss + cfg.w_smooth * (acc ** 2).sum() / n
+        return loss, J
+
+    for _ in range(cfg.pose_iters):
+        opt.zero_grad()
+        loss, _ = objective()
+        loss.backward()
+        opt.step()
+
+    with torch.no_grad():
+        R = rot.rot6d_to_matrix(d6)
+        out = body_model(betas, R[:, 0], R[:, 1:], transl, return_vertices=False)
+        J = out.joints.double()
+        resid_cm = ((J[:, mp_t] - targets.double()).norm(dim=-1) * wpos.double()).sum(-1) / wpos.double().sum() * 100
+        d = torch.nn.functional.normalize(J[:, bj] - J[:, bp], dim=-1)
+        cosang = (d * dir_t.double()).sum(-1).clamp(-1, 1)
+        dir_deg = torch.rad2deg(torch.acos(cosang)).mean(-1) if bones else torch.zeros(n, dtype=torch.float64)
+        if not torch.isfinite(resid_cm).all():
+            raise InputError(path, "retargeting diverged (non-finite result)")
+        sole = sole_offset(body_model, betas)
+        floor_z, _ = estimate_floor(J[:, list(TOE_JOINTS)].numpy(), cfg.fps, sole, cfg.floor)
+        shift = torch.tensor([0.0, 0.0, floor_z], dtype=torch.float64)
+        aa = rot.matrix_to_axis_angle(R.double())  # (N, 22, 3)
+        poses = torch.zeros(n, 72, dtype=torch.float64)
+        poses[:, :66] = aa.reshape(n, 66)
+        trans = transl.double() - shift
+    resid = resid_cm.numpy()
+    clip = AmassClip(poses.numpy(), trans.numpy(), betas.double().numpy(), "neutral", cfg.fps,
+                     {"retarget_residual_cm": resid.astype(np.float32),
+                      "body_model": np.array(str(getattr(body_model, "kind", "standin")))})
+    return RetargetResult(clip, resid, dir_deg.numpy(), (J - shift).numpy(), (targets.double() - shift).numpy())
+
+
+def config_to_dict(cfg: RetargetConfig) -> dict[str, Any]:
+    return asdict(cfg)

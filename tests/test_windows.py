@@ -1,0 +1,116 @@
+"""Training windows: canonical features, split by clip, feature statistics."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from smartmocap.body.model import load_body_model
+from smartmocap.data.amass import AmassClip, write_clip
+from smartmocap.data.windows import MotionWindowDataset, feature_stats, split_clips
+from smartmocap.errors import InputError
+from smartmocap.geometry import rotations as rot
+from smartmocap.geometry.motion import features_to_positions, features_to_rotations
+
+
+@pytest.fixture(scope="module")
+def body_model():
+    return load_body_model("standin")
+
+
+def _clip(path, n, seed):
+    """A random smooth clip: upright, facing a random yaw, walking somewhere, Z-up world."""
+    g = np.random.default_rng(seed)
+    t = np.arange(n) / 30.0
+    aa = 0.3 * np.sin(2 * np.pi * g.uniform(0.3, 1, (22, 3)) * t[:, None, None] + g.uniform(0, 6, (22, 3)))
+    yaw = g.uniform(-math.pi, math.pi) + 0.5 * t
+    R0 = rot.rotation_about_z(torch.as_tensor(yaw)) @ rot.axis_angle_to_matrix(torch.tensor([math.pi / 2, 0, 0],
+                                                                                            dtype=torch.float64))
+    aa[:, 0] = rot.matrix_to_axis_angle(R0).numpy()
+    poses = np.zeros((n, 72))
+    poses[:, :66] = aa.reshape(n, 66)
+    trans = np.stack([g.uniform(-5, 5) + 0.7 * t, g.uniform(-5, 5) + 0.2 * t, np.full(n, 0.9)], -1)
+    write_clip(path, AmassClip(poses, trans, g.normal(size=10), "neutral", 30.0))
+    return path
+
+
+@pytest.fixture()
+def clips(tmp_path):
+    return [_clip(tmp_path / f"c{i}.npz", n, i) for i, n in enumerate([40, 60, 33])]
+
+
+def test_windows_are_canonical(clips, body_model):
+    ds = MotionWindowDataset(clips, body_model, window=25, windows_per_clip=3,
+                             generator=torch.Generator().manual_seed(1))
+    assert len(ds) == 9
+    for i in range(len(ds)):
+        item = ds[i]
+        x = item["x"]
+        assert x.shape == (25, 22, 9) and x.dtype == torch.float32
+        assert item["body_pose"].shape == (25, 21, 3)
+        pos = features_to_positions(x)
+        assert torch.allclose(pos[0, 0, :2], torch.zeros(2), atol=1e-5)  # first root on the origin
+        fwd = features_to_rotations(x)[0, 0][:, 2]  # body +Z = forward
+        fwd_xy = fwd[:2] / fwd[:2].norm()
+        assert torch.allclose(fwd_xy, torch.tensor([0.0, 1.0]), atol=1e-5)  # facing +Y
+        assert pos[0, 0, 2] > 0.5  # the root keeps its height
+        assert item["clip"] == i // 3
+        assert torch.isfinite(x).all()
+
+
+def test_window_contents_match_the_clip(clips, body_model):
+    ds = MotionWindowDataset(clips, body_model, window=25)
+    clip = np.load(clips[1])
+    item = ds.window_at(1, 7)
+    np.testing.assert_allclose(item["body_pose"].numpy(), clip["poses"][7:32, 3:66].reshape(25, 21, 3), atol=1e-6)
+    # canonicalization is rigid: bone lengths equal those of the mean shape (betas = 0)
+    pos = features_to_positions(item["x"])
+    rest = body_model.rest_joints(torch.zeros(10))
+    l_can = (pos[:, 4] - pos[:, 1]).norm(dim=-1)
+    assert torch.allclose(l_can, (rest[4] - rest[1]).norm().expand(25), atol=1e-5)
+
+
+def test_set_epoch_is_deterministic(clips, body_model):
+    a = MotionWindowDataset(clips, body_model, windows_per_clip=4, generator=torch.Generator().manual_seed(3))
+    b = MotionWindowDataset(clips, body_model, windows_per_clip=4, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(a._starts, b._starts)
+    s0 = a._starts.clone()
+    a.set_epoch(1)
+    assert not torch.equal(a._starts, s0)
+    a.set_epoch(0)
+    assert torch.equal(a._starts, s0)
+    assert int(a._starts[2].max()) <= 33 - 25  # within the shortest clip
+
+
+def test_short_clips(tmp_path, clips, body_model, capsys):
+    short = _clip(tmp_path / "short.npz", 20, 9)
+    ds = MotionWindowDataset(clips + [short], body_model)
+    assert short not in ds.paths and len(ds.paths) == 3
+    assert "short.npz" in capsys.readouterr().err
+    with pytest.raises(InputError, match="fewer than one window"):
+        MotionWindowDataset([short], body_model)
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"junk")
+    with pytest.raises(InputError, match="cannot read"):
+        MotionWindowDataset([bad], body_model)
+
+
+def test_feature_stats_over_all_windows(clips, body_model):
+    ds = MotionWindowDataset(clips, body_model, window=25)
+    mean, std = feature_stats(ds)
+    assert mean.shape == (198,) and std.shape == (198,) and np.all(std > 0)
+    brute = torch.cat([ds.window_at(c, s)["x"].reshape(25, 198)
+                       for c, J in enumerate(ds.joints_w) for s in range(J.shape[0] - 24)])
+    np.testing.assert_allclose(mean, brute.double().mean(0).numpy(), atol=1e-5)
+    np.testing.assert_allclose(std, brute.double().std(0, unbiased=False).clamp_min(1e-4).numpy(), atol=1e-4)
+
+
+def test_split_by_clip():
+    paths = [f"/d/clip{i:02d}.npz" for i in range(10)]
+    train, val = split_clips(paths, val_fraction=0.2, seed=5)
+    assert len(val) == 2 and len(train) == 8
+    assert not set(train) & set(val) and set(train) | set(val) == {__import__("pathlib").Path(p) for p in paths}
+    assert split_clips(list(reversed(paths)), 0.2, 5) == (train, val)  # order-independent, seeded
+    assert split_clips(paths, 0.2, 6) != (train, val)
+    assert split_clips(paths[:2], 0.2, 0)[1].__len__() == 1
