@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from smartmocap.data.amass import AmassClip, resample_clip
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
-from smartmocap.synth.motion import (builtin_motion, canonicalize_motion_params, ground_motion,
-                                     load_amass_motion, pose_body, resample_motion)
+from smartmocap.synth.motion import (Motion, builtin_motion, canonicalize_motion_params, ground_motion,
+                                     load_amass_motion, motion_from_clip, pose_body)
 from smartmocap.synth.noise import NoiseConfig, detector_noise, image_mask
 from smartmocap.synth.rigs import RIGS, low_pass, make_rig, smooth_noise
 
@@ -84,6 +85,17 @@ def test_canonicalize_moves_motion_into_ground_frame(body_model):
     assert np.abs(J_ref[0, 0, :2]).max() < 0.3
 
 
+def _clip(m: Motion) -> AmassClip:
+    poses = np.zeros((m.num_frames, 72))
+    poses[:, :3], poses[:, 3:66] = m.global_orient, m.body_pose
+    return AmassClip(poses, m.transl, m.betas, "neutral", m.fps)
+
+
+def resample_motion(m: Motion, fps: float) -> Motion:
+    """Synth's resampling is data.amass.resample_clip on the motion as a clip."""
+    return motion_from_clip(resample_clip(_clip(m), fps))
+
+
 def test_resample_motion_exact_on_shared_frames():
     m = builtin_motion(31, 30.0)
     up = resample_motion(m, 60.0)
@@ -125,10 +137,10 @@ def test_load_amass_resamples_and_pads(tmp_path):
 @pytest.mark.parametrize("kwargs, message", [
     ({"drop": "mocap_framerate"}, "missing key(s) ['mocap_framerate']"),
     ({"drop": "poses"}, "missing key(s) ['poses']"),
-    ({"mocap_framerate": np.array(0.0)}, "mocap_framerate must be one positive number"),
-    ({"trans": np.zeros((5, 3))}, "trans must be (20, 3)"),
-    ({"poses": np.zeros((20, 10))}, "poses must be (N, 72) or (N, 156)"),
-    ({"betas": np.array([np.nan])}, "betas has NaN"),
+    ({"mocap_framerate": np.array(0.0)}, "frame rate must be positive (got 0.0)"),
+    ({"trans": np.zeros((5, 3))}, "'trans' has shape (5, 3); expected (20, 3)"),
+    ({"poses": np.zeros((20, 10))}, "'poses' has shape (20, 10); expected (N, 156) SMPL+H or (N, 72) SMPL"),
+    ({"betas": np.array([np.nan])}, "NaN in 'betas'"),
 ])
 def test_load_amass_bad_input(tmp_path, kwargs, message):
     p = tmp_path / "bad.npz"

@@ -196,7 +196,7 @@ def test_bad_input_one_clear_message(tmp_path, capsys):
              mocap_framerate=np.array(0.0))
     cases = [
         (["--motion", str(tmp_path / "nokeys.npz")], "missing key(s) ['betas', 'mocap_framerate']"),
-        (["--motion", str(tmp_path / "zero.npz")], "mocap_framerate must be one positive number"),
+        (["--motion", str(tmp_path / "zero.npz")], "frame rate must be positive (got 0.0)"),
         (["--rig", "tripods"], "unknown rig 'tripods'; known rigs: static-ring, rich"),
         (["--format", "BODY_99"], "unknown keypoint format 'BODY_99'"),
         (["--drop", "1.5"], "drop must be a probability"),

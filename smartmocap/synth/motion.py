@@ -7,10 +7,12 @@ rotation about the world Z axis by the walking heading.
 
 - :func:`builtin_motion`: a few seconds of walking along a curved path and turning, with a gait
   cycle on hips, knees, ankles, shoulders and elbows (no mocap needed).
-- :func:`load_amass_motion`: an AMASS-layout ``.npz`` (``poses``, ``trans``, ``betas``,
-  ``mocap_framerate``), validated and resampled (slerp) to the scene's frame rate.
+- :func:`load_amass_motion`: an AMASS-layout ``.npz`` read by :func:`smartmocap.data.amass.read_amass`
+  and resampled (slerp) by :func:`smartmocap.data.amass.resample_clip` to the scene's frame rate.
 - :func:`ground_motion`: puts the feet on z = 0 using the body model's mesh.
 - :func:`canonicalize_motion_params`: expresses the motion in the DESIGN.md ground frame.
+
+Rotations go through :mod:`smartmocap.geometry.rotations` (torch float64, converted at the edges).
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor
 
+from smartmocap.data.amass import AmassClip, read_amass, resample_clip
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 
@@ -29,6 +33,7 @@ from smartmocap.geometry import rotations as rot
 BODY_TO_WORLD = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
 AMASS_KEYS = ("poses", "trans", "betas", "mocap_framerate")
+"""Keys synth requires of an AMASS-layout clip (``mocap_frame_rate`` is accepted for the rate)."""
 
 
 @dataclass
@@ -56,26 +61,22 @@ class Motion:
                        body_pose=self.body_pose[start:stop], transl=self.transl[start:stop])
 
 
-def _aa(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> axis-angle (..., 3), numpy float64."""
-    return rot.matrix_to_axis_angle(torch.as_tensor(R, dtype=torch.float64)).numpy()
+def motion_from_clip(clip: AmassClip) -> Motion:
+    """The body part of an AMASS clip (``poses (N, 72)``: root, 21 body joints) as a :class:`Motion`."""
+    poses = np.asarray(clip.poses, dtype=np.float64)
+    return Motion(betas=np.asarray(clip.betas, dtype=np.float64).copy(), global_orient=poses[:, :3].copy(),
+                  body_pose=poses[:, 3:66].copy(), transl=np.asarray(clip.trans, dtype=np.float64).copy(),
+                  fps=float(clip.fps))
 
 
-def _mat(aa: np.ndarray) -> np.ndarray:
-    """Axis-angle (..., 3) -> rotation matrices (..., 3, 3), numpy float64."""
-    return rot.axis_angle_to_matrix(torch.as_tensor(aa, dtype=torch.float64)).numpy()
-
-
-def _rx(a: np.ndarray) -> np.ndarray:
-    return _mat(np.stack([a, 0 * a, 0 * a], -1))
-
-
-def _ry(a: np.ndarray) -> np.ndarray:
-    return _mat(np.stack([0 * a, a, 0 * a], -1))
-
-
-def _rz(a: np.ndarray) -> np.ndarray:
-    return _mat(np.stack([0 * a, 0 * a, a], -1))
+def motion_tensors(motion: Motion, dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Body-model inputs of a motion: ``betas (T, 10)``, ``global_orient (T, 3, 3)``,
+    ``body_pose (T, 21, 3, 3)``, ``transl (T, 3)``."""
+    T = motion.num_frames
+    betas = torch.from_numpy(np.asarray(motion.betas)).to(dtype).expand(T, -1)
+    go = rot.axis_angle_to_matrix(torch.from_numpy(np.asarray(motion.global_orient)).to(dtype))
+    bp = rot.axis_angle_to_matrix(torch.from_numpy(np.asarray(motion.body_pose)).to(dtype).reshape(T, 21, 3))
+    return betas, go, bp, torch.from_numpy(np.asarray(motion.transl)).to(dtype)
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -117,8 +118,8 @@ def builtin_motion(num_frames: int = 150, fps: float = 30.0, rng: np.random.Gene
     phi = 2 * math.pi * stride_hz * t + phase0  # gait phase: left leg forward at sin(phi) = 1
     s, c = np.sin(phi), np.cos(phi)
 
-    pose = np.zeros((num_frames, 21, 3, 3))
-    pose[:] = np.eye(3)
+    # Per-joint rotations as intrinsic Euler angles "XYZ" (R = Rx @ Ry @ Rz), body frame, radians.
+    euler = np.zeros((num_frames, 21, 3))
     deg = math.radians
     # Legs (rotation about body X: negative = hip flexion / thigh forward, positive = knee flexion).
     for side, sgn in (("l", 1.0), ("r", -1.0)):
@@ -128,123 +129,73 @@ def builtin_motion(num_frames: int = 150, fps: float = 30.0, rng: np.random.Gene
         knee = deg(5.0) + deg(55.0) * np.clip(np.sin(phi + (0.0 if sgn > 0 else math.pi) + 1.9), 0, None) ** 2
         ankle = deg(8.0) * cc - deg(4.0)
         j_hip, j_knee, j_ankle = (1, 4, 7) if side == "l" else (2, 5, 8)
-        pose[:, j_hip - 1] = _rx(-hip)
-        pose[:, j_knee - 1] = _rx(knee)
-        pose[:, j_ankle - 1] = _rx(ankle)
+        euler[:, j_hip - 1, 0] = -hip
+        euler[:, j_knee - 1, 0] = knee
+        euler[:, j_ankle - 1, 0] = ankle
     # Pelvis yaw follows the forward leg; the spine counter-rotates; a little forward lean.
     pelvis_yaw = -deg(5.0) * s  # about world Z: left hip forward when the left leg is
-    pose[:, 3 - 1] = _ry(-0.4 * pelvis_yaw) @ _rx(np.full(num_frames, deg(3.0)))
-    pose[:, 6 - 1] = _ry(-0.4 * pelvis_yaw)
-    pose[:, 9 - 1] = _ry(-0.3 * pelvis_yaw)
-    pose[:, 15 - 1] = _rx(np.full(num_frames, deg(-4.0)))  # head level
+    euler[:, 6 - 1, 1] = -0.4 * pelvis_yaw
+    euler[:, 9 - 1, 1] = -0.3 * pelvis_yaw
+    euler[:, 15 - 1, 0] = deg(-4.0)  # head level
     # Arms: lowered from the T-pose (about body Z), swinging opposite to the same-side leg.
     arm_down = deg(72.0)
     for j_sh, j_el, sgn in ((16, 18, 1.0), (17, 19, -1.0)):
         forward = -sgn * deg(18.0) * s  # left arm forward when the left leg is back
-        lower = _rz(np.full(num_frames, -sgn * arm_down))
-        pose[:, j_sh - 1] = _rx(-forward) @ lower
+        euler[:, j_sh - 1, 0] = -forward
+        euler[:, j_sh - 1, 2] = -sgn * arm_down
         elbow = deg(18.0) + deg(10.0) * np.clip(-sgn * s, 0, None)
-        pose[:, j_el - 1] = _ry(-sgn * elbow)
+        euler[:, j_el - 1, 1] = -sgn * elbow
+    pose = rot.euler_to_matrix(torch.from_numpy(euler), "XYZ")
+    spine1 = np.stack([-0.4 * pelvis_yaw, np.full(num_frames, deg(3.0)), np.zeros(num_frames)], -1)
+    pose[:, 3 - 1] = rot.euler_to_matrix(torch.from_numpy(spine1), "YXZ")  # Ry(yaw) @ Rx(lean)
 
-    root = _rz(heading + pelvis_yaw) @ BODY_TO_WORLD @ _rz(deg(2.0) * c)  # heading, yaw, roll
+    root = (rot.rotation_about_z(torch.from_numpy(heading + pelvis_yaw)) @ torch.from_numpy(BODY_TO_WORLD)
+            @ rot.rotation_about_z(torch.from_numpy(deg(2.0) * c)))  # heading, yaw, roll
     transl = np.concatenate([xy, np.zeros((num_frames, 1))], -1)
-    return Motion(betas=np.zeros(10), global_orient=_aa(root), body_pose=_aa(pose).reshape(num_frames, 63),
+    return Motion(betas=np.zeros(10), global_orient=rot.matrix_to_axis_angle(root).numpy(),
+                  body_pose=rot.matrix_to_axis_angle(pose).numpy().reshape(num_frames, 63),
                   transl=transl, fps=float(fps))
 
 
-def _slerp_aa(aa: np.ndarray, idx0: np.ndarray, idx1: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Slerp between axis-angle rows ``aa[idx0]`` and ``aa[idx1]`` with weights ``w`` (N,)."""
-    q = rot.axis_angle_to_quaternion(torch.as_tensor(aa, dtype=torch.float64)).numpy()
-    q0, q1 = q[idx0], q[idx1]
-    dot = (q0 * q1).sum(-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.abs(dot).clip(max=1.0)
-    theta = np.arccos(dot)
-    sin_t = np.sin(theta)
-    ww = w.reshape((-1,) + (1,) * (q.ndim - 1))
-    small = sin_t < 1e-6
-    a = np.where(small, 1.0 - ww, np.sin((1.0 - ww) * theta) / np.where(small, 1.0, sin_t))
-    b = np.where(small, ww, np.sin(ww * theta) / np.where(small, 1.0, sin_t))
-    qi = a * q0 + b * q1
-    return rot.quaternion_to_axis_angle(torch.as_tensor(qi)).numpy()
-
-
-def resample_motion(motion: Motion, fps: float) -> Motion:
-    """Resample to ``fps`` over the clip's duration: slerp rotations, linear translation."""
-    if not fps > 0:
-        raise ValueError(f"fps must be positive, got {fps}")
-    if abs(motion.fps - fps) < 1e-9:
-        return motion
-    n_src = motion.num_frames
-    n_out = max(1, int(math.floor((n_src - 1) * fps / motion.fps + 1e-9)) + 1)
-    src = np.arange(n_out) * motion.fps / fps
-    i0 = np.clip(np.floor(src).astype(int), 0, n_src - 1)
-    i1 = np.clip(i0 + 1, 0, n_src - 1)
-    w = src - i0
-    go = _slerp_aa(motion.global_orient, i0, i1, w)
-    bp = _slerp_aa(motion.body_pose.reshape(n_src, 21, 3), i0, i1, w).reshape(n_out, 63)
-    tr = motion.transl[i0] * (1 - w)[:, None] + motion.transl[i1] * w[:, None]
-    return Motion(betas=motion.betas, global_orient=go, body_pose=bp, transl=tr, fps=float(fps))
+def _check_amass_keys(path: Path) -> None:
+    """InputError listing every key synth needs that the ``.npz`` lacks (``read_amass`` treats
+    ``betas`` as optional and names one missing key at a time). An unreadable file passes here:
+    ``read_amass`` says why it cannot be read."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            files = set(data.files)
+    except Exception:  # noqa: BLE001 - reported by read_amass
+        return
+    if "mocap_frame_rate" in files:
+        files.add("mocap_framerate")
+    missing = [k for k in AMASS_KEYS if k not in files]
+    if missing:
+        raise InputError(path, f"not an AMASS-layout motion: missing key(s) {missing} "
+                               f"(needs {', '.join(AMASS_KEYS)})")
 
 
 def load_amass_motion(path: str | Path, fps: float | None = None) -> Motion:
     """Read an AMASS-layout ``.npz`` and resample it to ``fps`` (None: keep its own rate).
 
-    Keys: ``poses`` (N, 72 | 156 | >= 66) axis-angle (root, 21 body joints, then hands),
-    ``trans`` (N, 3), ``betas`` (>= 1; the first 10 are used, zero-padded),
-    ``mocap_framerate`` > 0. Any problem is an InputError naming the file.
+    Keys: ``poses`` (N, 66 | 72 | 156 | 165) axis-angle (root, 21 body joints, then hands),
+    ``trans`` (N, 3), ``betas`` (the first 10 are used, zero-padded), ``mocap_framerate`` > 0.
+    Validation is :func:`smartmocap.data.amass.read_amass`'s, plus synth's requirement that all
+    of ``AMASS_KEYS`` are present. Any problem is an InputError naming the file.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "motion file not found")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(path, f"cannot read as .npz: {e}") from None
-    with data:
-        missing = [k for k in AMASS_KEYS if k not in data.files]
-        if missing:
-            raise InputError(path, f"not an AMASS-layout motion: missing key(s) {missing} "
-                                   f"(needs {', '.join(AMASS_KEYS)})")
-        try:
-            poses = np.asarray(data["poses"], dtype=np.float64)
-            trans = np.asarray(data["trans"], dtype=np.float64)
-            betas = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
-            rate = np.asarray(data["mocap_framerate"], dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError) as e:
-            raise InputError(path, f"non-numeric AMASS arrays: {e}") from None
-    if rate.size != 1 or not np.isfinite(rate[0]) or rate[0] <= 0:
-        raise InputError(path, f"mocap_framerate must be one positive number, got {rate.tolist()}")
-    if poses.ndim != 2 or poses.shape[1] < 66 or poses.shape[1] % 3 != 0:
-        raise InputError(path, f"poses must be (N, 72) or (N, 156) axis-angle, got {poses.shape}")
-    if poses.shape[0] < 1:
-        raise InputError(path, "poses has no frames")
-    if trans.shape != (poses.shape[0], 3):
-        raise InputError(path, f"trans must be ({poses.shape[0]}, 3) to match poses, got {trans.shape}")
-    if betas.size < 1:
-        raise InputError(path, "betas is empty")
-    for name, arr in (("poses", poses), ("trans", trans), ("betas", betas)):
-        if not np.isfinite(arr).all():
-            raise InputError(path, f"{name} has NaN or infinite values")
-    b10 = np.zeros(10)
-    b10[: min(10, betas.size)] = betas[:10]
-    motion = Motion(betas=b10, global_orient=poses[:, :3].copy(), body_pose=poses[:, 3:66].copy(),
-                    transl=trans.copy(), fps=float(rate[0]))
-    return motion if fps is None else resample_motion(motion, fps)
+    _check_amass_keys(path)
+    clip = read_amass(path)
+    return motion_from_clip(clip if fps is None else resample_clip(clip, float(fps)))
 
 
 def pose_body(body_model, motion: Motion, return_vertices: bool):
     """Run the body model over the motion (float32). Returns its BodyOutput."""
-    T = motion.num_frames
-    f32 = torch.float32
+    betas, go, bp, transl = motion_tensors(motion)
     with torch.no_grad():
-        return body_model(
-            betas=torch.as_tensor(motion.betas, dtype=f32).expand(T, -1),
-            global_orient=rot.axis_angle_to_matrix(torch.as_tensor(motion.global_orient, dtype=f32)),
-            body_pose=rot.axis_angle_to_matrix(torch.as_tensor(motion.body_pose, dtype=f32).reshape(T, 21, 3)),
-            transl=torch.as_tensor(motion.transl, dtype=f32),
-            return_vertices=return_vertices,
-        )
+        return body_model(betas=betas, global_orient=go, body_pose=bp, transl=transl,
+                          return_vertices=return_vertices)
 
 
 def ground_motion(motion: Motion, body_model, per_frame: bool) -> Motion:
@@ -274,11 +225,11 @@ def canonicalize_motion_params(motion: Motion, body_model) -> tuple[Motion, np.n
     first = motion.slice(0, 1)
     out = pose_body(body_model, first, return_vertices=False)
     pelvis0 = out.joints[0, 0].double()
-    R_root0 = rot.axis_angle_to_matrix(torch.as_tensor(first.global_orient[0], dtype=torch.float64))
+    R_root0 = rot.axis_angle_to_matrix(torch.from_numpy(first.global_orient[0]).double())
     R, t = canonical_transform(R_root0, pelvis0)
-    R, t = R.numpy(), t.numpy()
     with torch.no_grad():
-        j0 = body_model.rest_joints(torch.as_tensor(motion.betas, dtype=torch.float32))[0].double().numpy()
-    go = _aa(R @ _mat(motion.global_orient))
+        j0 = body_model.rest_joints(torch.from_numpy(motion.betas).float())[0].double().numpy()
+    go = rot.matrix_to_axis_angle(R @ rot.axis_angle_to_matrix(torch.from_numpy(motion.global_orient).double()))
+    R, t = R.numpy(), t.numpy()
     transl = (motion.transl + j0) @ R.T + t - j0
-    return replace(motion, global_orient=go, transl=transl), R, t
+    return replace(motion, global_orient=go.numpy(), transl=transl), R, t

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from smartmocap.geometry import rotations as rot
-from smartmocap.geometry.cameras import intrinsics_from_fov, look_at
+from smartmocap.geometry.cameras import camera_center, intrinsics_from_fov, look_at, pose_from_center
 
 RIGS: tuple[str, ...] = ("static-ring", "rich", "phones", "drones", "mono-static", "mono-moving")
 
@@ -59,7 +59,7 @@ class Rig:
     @property
     def centers_w(self) -> np.ndarray:
         """(C, T, 3) camera centres in the world, ``-R^T t``."""
-        return -np.einsum("ctji,ctj->cti", self.R_w2c, self.t_w2c)
+        return camera_center(torch.from_numpy(self.R_w2c), torch.from_numpy(self.t_w2c)).numpy()
 
 
 @dataclass
@@ -141,16 +141,14 @@ def low_pass(x: np.ndarray, fps: float, seconds: float) -> np.ndarray:
 
 
 def _look(centers_w: np.ndarray, targets_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    R, t = look_at(torch.as_tensor(centers_w, dtype=torch.float64),
-                   torch.as_tensor(targets_w, dtype=torch.float64))
+    R, t = look_at(torch.from_numpy(centers_w).double(), torch.from_numpy(targets_w).double())
     return R.numpy(), t.numpy()
 
 
 def _jitter(R_w2c: np.ndarray, centers_w: np.ndarray, aa_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotate cameras about their own centre by small camera-frame rotations ``aa_c (T, 3)``."""
-    dR = rot.axis_angle_to_matrix(torch.as_tensor(aa_c, dtype=torch.float64)).numpy()
-    R = dR @ R_w2c
-    return R, -np.einsum("tij,tj->ti", R, centers_w)
+    R = rot.axis_angle_to_matrix(torch.from_numpy(aa_c).double()) @ torch.from_numpy(R_w2c).double()
+    return R.numpy(), pose_from_center(R, torch.from_numpy(centers_w).double()).numpy()
 
 
 class _Builder:

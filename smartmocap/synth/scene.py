@@ -36,8 +36,9 @@ import yaml
 from smartmocap import __version__
 from smartmocap.errors import InputError
 from smartmocap.io.formats import get_format
+from smartmocap.geometry.cameras import project, world_to_camera
 from smartmocap.synth.motion import (Motion, builtin_motion, canonicalize_motion_params,
-                                     ground_motion, load_amass_motion, pose_body)
+                                     ground_motion, load_amass_motion, motion_tensors, pose_body)
 from smartmocap.synth.noise import Detections, NoiseConfig, detector_noise, face_hidden, image_mask
 from smartmocap.synth.rigs import RIGS, Rig, make_rig
 
@@ -136,26 +137,14 @@ def _load_motion(cfg: SynthConfig, body_model, rng: np.random.Generator) -> tupl
 
 def _body_points(body_model, regressor, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """``joints (T, 22, 3)``, ``keypoints3d (T, K, 3)`` (NaN: no counterpart), float64."""
-    from smartmocap.geometry import rotations as rot
-
-    T = motion.num_frames
-    f32 = torch.float32
     with torch.no_grad():
-        joints, points = body_model.joints_and_points(
-            torch.as_tensor(motion.betas, dtype=f32).expand(T, -1),
-            rot.axis_angle_to_matrix(torch.as_tensor(motion.global_orient, dtype=f32)),
-            rot.axis_angle_to_matrix(torch.as_tensor(motion.body_pose, dtype=f32).reshape(T, 21, 3)),
-            torch.as_tensor(motion.transl, dtype=f32),
-            regressor.vertex_ids,
-        )
+        joints, points = body_model.joints_and_points(*motion_tensors(motion), regressor.vertex_ids)
         kp3d = regressor(joints, points)
     return joints.double().numpy(), kp3d.double().numpy()
 
 
 def _project(points_w: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     """``points_w (T, K, 3)`` -> ``uv (C, T, K, 2)``, ``depth (C, T, K)`` with the rig's cameras."""
-    from smartmocap.geometry.cameras import project
-
     f64 = torch.float64
     uv, depth = project(torch.as_tensor(points_w, dtype=f64)[None], torch.as_tensor(rig.R_w2c, dtype=f64),
                         torch.as_tensor(rig.t_w2c, dtype=f64), torch.as_tensor(rig.K, dtype=f64)[:, None])
@@ -231,6 +220,10 @@ def _render_images(out: Path, rig: Rig, bodies_w: list[np.ndarray], faces: np.nd
     from smartmocap.viz.render import render_mesh
 
     colors = [(0.72, 0.75, 0.85), (0.85, 0.62, 0.45)]
+    # depth (B, C, T) of each body's centroid per camera and frame
+    centroids = torch.from_numpy(np.stack([b.mean(1) for b in bodies_w])).double()  # (B, T, 3)
+    depths = world_to_camera(centroids[:, None, :, None], torch.from_numpy(rig.R_w2c).double(),
+                             torch.from_numpy(rig.t_w2c).double())[..., 0, 2].numpy()
     bar = tqdm(total=len(rig.names) * len(frame_ids), desc="rendering", unit="img", disable=not progress)
     for c, name in enumerate(rig.names):
         folder = out / "images" / name
@@ -239,8 +232,7 @@ def _render_images(out: Path, rig: Rig, bodies_w: list[np.ndarray], faces: np.nd
         for t, fid in enumerate(frame_ids):
             img = None
             # farther body first so the nearer one is painted over it
-            depth = [float((rig.R_w2c[c, t] @ b[t].mean(0) + rig.t_w2c[c, t])[2]) for b in bodies_w]
-            for i in sorted(range(len(bodies_w)), key=lambda i: -depth[i]):
+            for i in sorted(range(len(bodies_w)), key=lambda i: -depths[i, c, t]):
                 img = render_mesh(bodies_w[i][t], faces, rig.K[c], size, rig.R_w2c[c, t], rig.t_w2c[c, t],
                                   color=colors[i % len(colors)], background=(96, 96, 96) if img is None else img)
             cv2.imwrite(str(folder / f"{name}_{int(fid):012d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
