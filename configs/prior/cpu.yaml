@@ -1,0 +1,44 @@
+# Small motion prior that trains on the bundled Bandai-Namco clips (~140 training clips after the
+# 80/20 split) on 2 CPU cores in well under an hour. Same architecture, loss and 20-epoch cyclic
+# KL annealing as the paper (configs/prior/paper.yaml), but:
+# - D = L = 256 instead of 1024 (7.3 M parameters; the shipped weights are stored as float16, 14.6 MB);
+# - windows_per_clip: 64 random windows per clip per epoch instead of 1 (one window per clip
+#   gives only ~5 steps per epoch on 140 clips), so an "epoch" here is ~140 steps of 64 windows;
+# - AdamW lr 1e-3 with warmup and cosine decay (lr 3e-5 is far too slow for a short CPU run);
+# - kl_max 0.25 = L / 1024: the KL is averaged over the latent dims (paper eq. 2), so with
+#   L = 256 this keeps the paper's KL weight per latent dimension (1/1024) instead of
+#   quadrupling it (measured, Bandai held-out clips, validation MPJPE at epoch 10 of a 40-epoch
+#   schedule: 10.0 cm with kl_max 1, 8.1 cm with kl_max 0.25 and mirror; kl_max 0.05 reaches
+#   5.7 cm in the 10-epoch run below but regularizes the latent space less than the paper);
+# - mirror: left-right mirrored windows, doubling the data (10-epoch runs: 7.1 cm without, 6.3 cm with);
+# - 10 epochs (~140 steps each, ~5 min on 2 cores): the first annealing ramp, ending at
+#   w_kl = kl_max. Longer training overfits the ~140 clips: 40 epochs (two full 20-epoch cycles,
+#   the paper's schedule) reached 6.97 cm validation MPJPE against 6.27 cm after these 10.
+#   Use --epochs 40 (or more data) to run the full cyclic schedule.
+prior: motion
+width: 256
+latent: 256
+window: 25
+val_fraction: 0.2
+split_seed: 0
+windows_per_clip: 64
+val_windows_per_clip: 16
+mirror: true
+epochs: 10
+batch_size: 64
+lr: 1.0e-3
+min_lr: 2.0e-5
+lr_schedule: cosine
+warmup_steps: 200
+weight_decay: 0.01
+grad_clip: 1.0
+rec_weight: 5.0
+kl_max: 0.25
+kl_cycle_epochs: 20
+kl_ramp_epochs: 10
+val_every: 10
+device: cpu
+num_threads: 2
+num_workers: 0
+export_dtype: float16
+out: runs/motion_cpu
