@@ -123,3 +123,15 @@ def test_load_errors_name_the_file(tmp_path):
     save_checkpoint(tmp_path / "p.pt", make_checkpoint(PoseVAE(), None, {}, 0, 0, 0.0))
     with pytest.raises(InputError, match="pose_vae"):
         MotionVAE.load(tmp_path / "p.pt")
+
+
+def test_dropout_keeps_the_checkpoint_layout_and_is_off_in_eval():
+    plain = MotionVAE(MotionVAEConfig(width=16, latent=8))
+    drop = MotionVAE(MotionVAEConfig(width=16, latent=8, dropout=0.5))
+    assert {k: v.shape for k, v in plain.state_dict().items()} == {k: v.shape for k, v in drop.state_dict().items()}
+    drop.load_state_dict(plain.state_dict())
+    z = torch.randn(4, 8, generator=torch.Generator().manual_seed(0))
+    drop.eval()
+    assert torch.equal(drop.decode(z), plain.eval().decode(z))
+    drop.train()
+    assert not torch.equal(drop.dec(z), plain.dec(z))  # active while training

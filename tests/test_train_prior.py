@@ -191,6 +191,11 @@ def test_config_errors(tmp_path):
     p.write_text("prior: shape\n")
     with pytest.raises(InputError, match="prior"):
         load_config(p)
+    p.write_text("prior: motion\nspeed_range: [1.3, 0.8]\n")
+    with pytest.raises(InputError, match="speed_range"):
+        load_config(p)
+    p.write_text("prior: motion\nspeed_range: [0.8, 1.25]\n")
+    assert load_config(p).speed_range == [0.8, 1.25]
 
 
 def test_cli_bad_data_folder(tmp_path, capsys):

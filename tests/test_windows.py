@@ -11,6 +11,7 @@ from smartmocap.data.amass import AmassClip, write_clip
 from smartmocap.data.windows import MotionWindowDataset, feature_stats, split_clips
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
+from smartmocap.geometry.canonical import canonicalize_motion
 from smartmocap.geometry.motion import features_to_positions, features_to_rotations
 
 
@@ -114,3 +115,29 @@ def test_split_by_clip():
     assert split_clips(list(reversed(paths)), 0.2, 5) == (train, val)  # order-independent, seeded
     assert split_clips(paths, 0.2, 6) != (train, val)
     assert split_clips(paths[:2], 0.2, 0)[1].__len__() == 1
+
+
+def test_speed_augmentation_plays_clips_faster_or_slower(clips, body_model):
+    plain = MotionWindowDataset(clips[1:2], body_model, window=25)
+    # speed 1 at an integer start equals the plain window (up to the quaternion round trip)
+    same = plain.window_at_speed(0, 10.0, 1.0)
+    ref = plain.window_at(0, 10)
+    assert torch.allclose(same["x"], ref["x"], atol=1e-5)
+    assert torch.allclose(same["body_pose"], ref["body_pose"], atol=1e-5)
+    # speed 2: frame k of the window is clip frame start + 2k, canonicalized at the start
+    fast = plain.window_at_speed(0, 4.0, 2.0)
+    every_other, _, _ = canonicalize_motion(plain.joints_w[0][4:53:2], plain.R_global_w[0][4:53:2])
+    assert torch.allclose(features_to_positions(fast["x"]), every_other, atol=1e-5)
+    # random speeds stay in range, windows fit their clip (40-frame clip caps the speed at 39/24)
+    ds = MotionWindowDataset(clips, body_model, window=25, windows_per_clip=16, speed_range=(0.7, 1.4),
+                             generator=torch.Generator().manual_seed(3))
+    lengths = torch.tensor([j.shape[0] for j in ds.joints_w], dtype=torch.float64)[:, None]
+    assert (ds._speeds >= 0.7 - 1e-9).all() and (ds._speeds <= 1.4 + 1e-9).all()
+    assert (ds._starts >= 0).all() and (ds._starts + 24 * ds._speeds <= lengths - 1 + 1e-9).all()
+    assert ds._speeds.std() > 0.1  # really random
+    for i in range(len(ds)):
+        x = ds[i]["x"]
+        pos = features_to_positions(x)
+        assert torch.isfinite(x).all() and torch.allclose(pos[0, 0, :2], torch.zeros(2), atol=1e-5)
+    with pytest.raises(ValueError, match="speed_range"):
+        MotionWindowDataset(clips, body_model, speed_range=(1.2, 0.8))

@@ -7,12 +7,20 @@ orientations; an item is a random window, canonicalized at its first frame
 forward on +Y), as the motion features ``x (T, 22, 9)`` (:func:`smartmocap.geometry.motion.motion_features`)
 plus the window's body pose for the pose prior.
 
-Randomness: window starts of epoch ``e`` come from a seed drawn once from ``generator`` plus
-``e`` (:meth:`MotionWindowDataset.set_epoch`), so items are the same in every DataLoader worker.
+Speed augmentation (``speed_range=(lo, hi)``): each item plays its clip at a random speed
+``s`` drawn log-uniformly from ``[lo, hi]``: frame ``k`` of the window is the clip at time
+``start + s * k`` (positions interpolated linearly, rotations by quaternion slerp), as if the
+person moved ``s`` times faster. Positions scale linearly with speed, which a small data set
+covers only at a few speeds.
+
+Randomness: window starts (and speeds) of epoch ``e`` come from a seed drawn once from
+``generator`` plus ``e`` (:meth:`MotionWindowDataset.set_epoch`), so items are the same in every
+DataLoader worker.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,7 +32,8 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
-from smartmocap.data.amass import clip_tensors, read_amass
+from smartmocap.data.amass import clip_tensors, read_amass, slerp
+from smartmocap.geometry import rotations as rot
 from smartmocap.errors import InputError
 from smartmocap.geometry.canonical import canonicalize_motion
 from smartmocap.geometry.motion import flatten_features, motion_features
@@ -47,9 +56,13 @@ class MotionWindowDataset(Dataset):
     """
 
     def __init__(self, clip_paths: Sequence[str | Path], body_model: Any, window: int = 25,
-                 windows_per_clip: int = 1, generator: torch.Generator | None = None):
+                 windows_per_clip: int = 1, generator: torch.Generator | None = None,
+                 speed_range: tuple[float, float] | None = None):
         if window < 1 or windows_per_clip < 1:
             raise ValueError("window and windows_per_clip must be >= 1")
+        if speed_range is not None and not 0 < speed_range[0] <= speed_range[1]:
+            raise ValueError(f"speed_range must be 0 < lo <= hi (got {speed_range})")
+        self.speed_range = None if speed_range is None else (float(speed_range[0]), float(speed_range[1]))
         self.window = int(window)
         self.windows_per_clip = int(windows_per_clip)
         single = len(clip_paths) == 1
@@ -90,9 +103,21 @@ class MotionWindowDataset(Dataset):
         """Draw the window starts of ``epoch`` (deterministic given the generator's seed)."""
         g = torch.Generator().manual_seed(self._seed + int(epoch))
         self.epoch = int(epoch)
-        max_start = torch.tensor([j.shape[0] - self.window + 1 for j in self.joints_w], dtype=torch.float64)
-        u = torch.rand(len(self.joints_w), self.windows_per_clip, generator=g, dtype=torch.float64)
-        self._starts = torch.minimum((u * max_start[:, None]).floor().long(), (max_start[:, None] - 1).long())
+        n_clips, n_items = len(self.joints_w), self.windows_per_clip
+        length = torch.tensor([j.shape[0] for j in self.joints_w], dtype=torch.float64)[:, None]
+        u = torch.rand(n_clips, n_items, generator=g, dtype=torch.float64)
+        if self.speed_range is None:
+            max_start = length - self.window + 1
+            self._starts = torch.minimum((u * max_start).floor().long(), (max_start - 1).long())
+            self._speeds = None
+            return
+        lo, hi = self.speed_range
+        v = torch.rand(n_clips, n_items, generator=g, dtype=torch.float64)
+        speed = torch.exp(math.log(lo) + v * (math.log(hi) - math.log(lo)))
+        span = self.window - 1
+        speed = torch.minimum(speed, (length - 1) / max(span, 1))  # the window must fit the clip
+        self._speeds = speed
+        self._starts = u * (length - 1 - speed * span)  # float start times
 
     def __len__(self) -> int:
         return len(self.paths) * self.windows_per_clip
@@ -104,11 +129,28 @@ class MotionWindowDataset(Dataset):
         return {"x": motion_features(R_g, joints).float(), "body_pose": self.body_pose[clip][sl],
                 "clip": clip}
 
+    def window_at_speed(self, clip: int, start: float, speed: float) -> dict[str, Any]:
+        """The item of ``clip`` whose frame ``k`` is the clip at time ``start + speed * k``."""
+        t = start + speed * torch.arange(self.window, dtype=torch.float64)
+        n = self.joints_w[clip].shape[0]
+        i0 = t.floor().long().clamp(0, n - 1)
+        i1 = (i0 + 1).clamp(max=n - 1)
+        a = (t - i0.double()).float()
+        J, R, bp = self.joints_w[clip], self.R_global_w[clip], self.body_pose[clip]
+        joints = J[i0] + (J[i1] - J[i0]) * a[:, None, None]
+        q, qp = rot.matrix_to_quaternion(R), rot.axis_angle_to_quaternion(bp)
+        R_t = rot.quaternion_to_matrix(slerp(q[i0], q[i1], a[:, None, None].expand(-1, q.shape[1], 1)))
+        bp_t = rot.quaternion_to_axis_angle(slerp(qp[i0], qp[i1], a[:, None, None].expand(-1, qp.shape[1], 1)))
+        joints, R_g, _ = canonicalize_motion(joints, R_t)
+        return {"x": motion_features(R_g, joints).float(), "body_pose": bp_t.float(), "clip": clip}
+
     def __getitem__(self, i: int) -> dict[str, Any]:
         if not 0 <= i < len(self):
             raise IndexError(i)
         c, k = divmod(i, self.windows_per_clip)
-        return self.window_at(c, int(self._starts[c, k]))
+        if self._speeds is None:
+            return self.window_at(c, int(self._starts[c, k]))
+        return self.window_at_speed(c, float(self._starts[c, k]), float(self._speeds[c, k]))
 
     # -- statistics ------------------------------------------------------------------------------
     def all_windows(self, clip: int, stride: int = 1) -> Tensor:

@@ -45,6 +45,9 @@ class MotionVAEConfig:
     """Body joints per frame (22: pelvis + 21, no hands)."""
     num_blocks: int = 4
     """Residual blocks in the encoder and in the decoder (paper: 4)."""
+    dropout: float = 0.0
+    """Dropout on the flattened encoder output and the decoder's first layer, training only
+    (paper: none). Parameter-free, so checkpoints keep the paper layout."""
 
     @property
     def features(self) -> int:
@@ -74,12 +77,13 @@ class MotionEncoder(nn.Module):
         self.blocks = nn.ModuleList(ResBlock1d(D) for _ in range(cfg.num_blocks))
         self.mu = nn.Linear(D * cfg.frames, cfg.latent)
         self.logvar = nn.Linear(D * cfg.frames, cfg.latent)
+        self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         h = F.gelu(self.conv_in(x))
         for block in self.blocks:
             h = F.gelu(block(h))
-        h = h.flatten(1)
+        h = self.drop(h.flatten(1))  # (B, D*T)
         return self.mu(h), self.logvar(h)
 
 
@@ -93,9 +97,10 @@ class MotionDecoder(nn.Module):
         self.fc = nn.Linear(cfg.latent, D * cfg.frames)
         self.blocks = nn.ModuleList(ResBlock1d(D) for _ in range(cfg.num_blocks))
         self.deconv_out = nn.ConvTranspose1d(D, cfg.features, 3, padding=1)
+        self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, z: Tensor) -> Tensor:
-        h = self.fc(z).view(z.shape[0], self.width, self.frames)
+        h = self.drop(self.fc(z)).view(z.shape[0], self.width, self.frames)  # (B, D, T)
         for block in self.blocks:
             h = F.gelu(block(h))
         return self.deconv_out(h)

@@ -80,6 +80,12 @@ class TrainConfig:
     """Pose prior: use every k-th frame of each clip."""
     mirror: bool = False
     """Augment: mirror each training item left-right with probability 0.5 (priors/augment.py)."""
+    dropout: float = 0.0
+    """Motion prior: dropout on the encoder's flattened output and the decoder's first layer
+    (paper: 0; parameter-free, the checkpoint layout is unchanged)."""
+    speed_range: list[float] | None = None
+    """Augment (motion prior): play each training window at a random speed in ``[lo, hi]``
+    (log-uniform; data/windows.py); ``None`` keeps the clips' own speed."""
     epochs: int = 100
     """Number of epochs (one epoch = every training item once)."""
     batch_size: int = 30
@@ -142,6 +148,8 @@ class TrainConfig:
             bad(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.export_dtype not in ("float32", "float16"):
             bad(f"export_dtype must be 'float32' or 'float16', got {self.export_dtype!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            bad(f"dropout must be in [0, 1), got {self.dropout}")
         for name in ("width", "latent", "pose_hidden", "pose_latent", "window", "windows_per_clip",
                      "val_windows_per_clip", "pose_frame_stride", "epochs", "batch_size", "val_every"):
             if getattr(self, name) < 1:
@@ -182,6 +190,14 @@ def config_from_dict(raw: dict[str, Any], source: str | Path | None = None) -> T
     kwargs: dict[str, Any] = {}
     defaults = TrainConfig()
     for k, v in raw.items():
+        if k == "speed_range":
+            ok = v is None or (isinstance(v, (list, tuple)) and len(v) == 2
+                               and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in v)
+                               and 0 < v[0] <= v[1])
+            if not ok:
+                raise InputError(source, f"config key 'speed_range' must be null or [lo, hi] with 0 < lo <= hi, got {v!r}")
+            kwargs[k] = None if v is None else [float(a) for a in v]
+            continue
         typ = type(getattr(defaults, k))
         ok = (isinstance(v, bool) if typ is bool else
               isinstance(v, int) and not isinstance(v, bool) if typ is int else
@@ -268,7 +284,8 @@ def build_datasets(cfg: TrainConfig) -> tuple[Dataset, Dataset | None, tuple[Ten
         val = PoseFrameDataset.from_clips(val_paths, cfg.pose_frame_stride) if val_paths else None
         return train, val, None, rest
     train = MotionWindowDataset(train_paths, body_model, window=cfg.window, windows_per_clip=cfg.windows_per_clip,
-                                generator=torch.Generator().manual_seed(cfg.seed))
+                                generator=torch.Generator().manual_seed(cfg.seed),
+                                speed_range=None if cfg.speed_range is None else tuple(cfg.speed_range))
     val = None
     if val_paths:
         val = MotionWindowDataset(val_paths, body_model, window=cfg.window, windows_per_clip=cfg.val_windows_per_clip,
@@ -280,7 +297,8 @@ def build_datasets(cfg: TrainConfig) -> tuple[Dataset, Dataset | None, tuple[Ten
 def build_model(cfg: TrainConfig) -> nn.Module:
     """An untrained prior of the configured kind and size."""
     if cfg.prior == "motion":
-        return MotionVAE(MotionVAEConfig(width=cfg.width, latent=cfg.latent, frames=cfg.window))
+        return MotionVAE(MotionVAEConfig(width=cfg.width, latent=cfg.latent, frames=cfg.window,
+                                          dropout=cfg.dropout))
     return PoseVAE(PoseVAEConfig(hidden=cfg.pose_hidden, latent=cfg.pose_latent))
 
 
