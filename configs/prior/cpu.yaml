@@ -5,12 +5,14 @@
 # - windows_per_clip: 64 random windows per clip per epoch instead of 1 (one window per clip
 #   gives only ~5 steps per epoch on 140 clips), so an "epoch" here is ~140 steps of 64 windows;
 # - AdamW lr 1e-3 with warmup and cosine decay (lr 3e-5 is far too slow for a short CPU run);
-# - kl_max 0.25 = L / 1024: the KL is averaged over the latent dims (paper eq. 2), so with
-#   L = 256 this keeps the paper's KL weight per latent dimension (1/1024) instead of
-#   quadrupling it (measured, Bandai held-out clips, validation MPJPE at epoch 10 of a 40-epoch
-#   schedule: 10.0 cm with kl_max 1, 8.1 cm with kl_max 0.25 and mirror; kl_max 0.05 reaches
-#   5.7 cm in the 10-epoch run below but regularizes the latent space less than the paper);
+# - kl_max 0.001: the paper's eq. 2 writes the reconstruction as a squared norm (a sum over the
+#   25 x 198 features), i.e. this project's 5 * MSE with the KL weight divided by ~1000; on 138
+#   clips the KL weight is what limits held-out reconstruction (measured, validation MPJPE after
+#   10 epochs with mirroring: 6.3 cm with kl_max 0.25, 5.7 cm with 0.05, 5.3 cm with 0.001; at
+#   epoch 10 of a 40-epoch schedule kl_max 1 gave 10.0 cm);
 # - mirror: left-right mirrored windows, doubling the data (10-epoch runs: 7.1 cm without, 6.3 cm with);
+# - speed_range [0.7, 1.4]: each window plays its clip 0.7-1.4x as fast (6.3 -> 5.95 cm at kl_max 0.25);
+#   dropout 0.3 did not help (6.2 cm at kl_max 0.001 with speed), so it stays off;
 # - 10 epochs (~140 steps each, ~5 min on 2 cores): the first annealing ramp, ending at
 #   w_kl = kl_max. Longer training overfits the ~140 clips: 40 epochs (two full 20-epoch cycles,
 #   the paper's schedule) reached 6.97 cm validation MPJPE against 6.27 cm after these 10.
@@ -24,6 +26,7 @@ split_seed: 0
 windows_per_clip: 64
 val_windows_per_clip: 16
 mirror: true
+speed_range: [0.7, 1.4]
 epochs: 10
 batch_size: 64
 lr: 1.0e-3
@@ -33,7 +36,7 @@ warmup_steps: 200
 weight_decay: 0.01
 grad_clip: 1.0
 rec_weight: 5.0
-kl_max: 0.25
+kl_max: 0.001
 kl_cycle_epochs: 20
 kl_ramp_epochs: 10
 val_every: 10
