@@ -250,13 +250,16 @@ class PoseFrameDataset(Dataset):
 
 
 def find_clips(data: str | Path) -> list[Path]:
-    """Sorted ``*.npz`` files under ``data``; raises :class:`InputError` when there are none."""
+    """Sorted clip files under ``data`` (:func:`smartmocap.data.amass.find_clips`); raises
+    :class:`InputError` when the folder is missing or holds none."""
+    from smartmocap.data import amass
+
     root = Path(data)
     if not str(data):
         raise InputError(None, "no training data given (--data FOLDER of processed .npz clips)")
     if not root.is_dir():
         raise InputError(root, "data folder not found")
-    paths = sorted(root.rglob("*.npz"))
+    paths = amass.find_clips(root)
     if not paths:
         raise InputError(root, "no .npz clips in the data folder")
     return paths
