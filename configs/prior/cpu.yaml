@@ -38,7 +38,7 @@ grad_clip: 1.0
 rec_weight: 5.0
 kl_max: 0.001
 kl_cycle_epochs: 20
-kl_ramp_epochs: 20
+kl_ramp_epochs: 10
 val_every: 10
 device: cpu
 num_threads: 2
