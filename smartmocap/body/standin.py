@@ -231,17 +231,8 @@ def _tube(stations: list[_Station], segs: list[int], n_around: int, ref_u: np.nd
     n_r = len(all_rings)
     verts = np.concatenate([np.array([pole0])] + all_rings + [np.array([pole1])], axis=0)
     vs = np.concatenate([[sp0], np.repeat(all_s, n_around), [sp1]])
-    faces = []
-    base = lambda r: 1 + r * n_around  # noqa: E731
-    for k in range(n_around):
-        k1 = (k + 1) % n_around
-        faces.append((0, base(0) + k1, base(0) + k))
-        for r in range(n_r - 1):
-            a0, a1, b0, b1 = base(r) + k, base(r) + k1, base(r + 1) + k, base(r + 1) + k1
-            faces.append((a0, a1, b1))
-            faces.append((a0, b1, b0))
-        faces.append((len(verts) - 1, base(n_r - 1) + k, base(n_r - 1) + k1))
-    faces = np.array(faces, dtype=np.int64)
+    faces = _capped_ring_faces(n_r, n_around)
+    base = lambda r: 1 + r * n_around  # noqa: E731  (first vertex of ring r)
 
     # skinning weights along the arc length
     W = np.tile(_onehot(pre_owner), (len(verts), 1))
@@ -273,17 +264,30 @@ def _ellipsoid(center: np.ndarray, axes: np.ndarray, owner: int, n_lat: int = 8,
             pts.append(np.array([np.cos(la) * np.cos(lo), np.sin(la), np.cos(la) * np.sin(lo)]))
     pts.append(np.array([0.0, 1.0, 0.0]))
     verts = center + (np.array(pts) * axes) @ R.T
+    faces = _capped_ring_faces(n_lat, n_lon, flip=True)  # the UV sphere's rings run the other way
+    return _Part(verts, faces, np.tile(_onehot(owner), (len(verts), 1)))
+
+
+def _capped_ring_faces(n_rings: int, n_around: int, flip: bool = False) -> np.ndarray:
+    """Triangles of a closed surface laid out as ``[pole0, ring 0, ..., ring n-1, pole1]``
+    (``n_around`` vertices per ring): a fan at each pole, two triangles per ring-strip quad.
+    ``flip`` reverses the winding (for rings running the other way round the axis).
+    ``-> (F, 3)`` int64, ordered per angular step ``k``: first fan, strips, last fan."""
+    last = 1 + n_rings * n_around
+    base = lambda r: 1 + r * n_around  # noqa: E731
     faces = []
-    base = lambda r: 1 + r * n_lon  # noqa: E731
-    for k in range(n_lon):
-        k1 = (k + 1) % n_lon
-        faces.append((0, base(0) + k, base(0) + k1))
-        for r in range(n_lat - 1):
+    for k in range(n_around):
+        k1 = (k + 1) % n_around
+        strip = []
+        for r in range(n_rings - 1):
             a0, a1, b0, b1 = base(r) + k, base(r) + k1, base(r + 1) + k, base(r + 1) + k1
-            faces.append((a0, b0, b1))
-            faces.append((a0, b1, a1))
-        faces.append((len(verts) - 1, base(n_lat - 1) + k1, base(n_lat - 1) + k))
-    return _Part(verts, np.array(faces, dtype=np.int64), np.tile(_onehot(owner), (len(verts), 1)))
+            strip += [(a0, a1, b1), (a0, b1, b0)]
+        fans = [(0, base(0) + k1, base(0) + k), (last, base(n_rings - 1) + k, base(n_rings - 1) + k1)]
+        if flip:  # swap the last two corners; keep each quad's two triangles in outward order
+            fans = [(a, c, b) for a, b, c in fans]
+            strip = [(a, c, b) for pair in zip(strip[1::2], strip[0::2]) for a, b, c in pair]
+        faces += [fans[0], *strip, fans[1]]
+    return np.array(faces, dtype=np.int64)
 
 
 def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
