@@ -9,7 +9,6 @@ import pytest
 import scipy.sparse
 import torch
 
-from smartmocap.body import lbs
 from smartmocap.body.model import load_body_model
 from smartmocap.body.skeleton import PARENTS
 from smartmocap.errors import InputError
@@ -269,3 +268,99 @@ def test_errors_name_the_file(tmp_path, smpl_npz):
     with pytest.raises(InputError, match="cannot read") as e:
         load_body_model(junk)
     assert e.value.path == junk
+
+
+def test_npz_with_an_object_key_loads_reading_only_the_model_arrays(tmp_path, smpl_npz):
+    """SMPL+H files carry keys such as ``J_regressor_prior`` that need pickling: never decoded."""
+    _, d = smpl_npz
+    p = tmp_path / "with_object.npz"
+    np.savez(p, **d, J_regressor_prior=np.array([{"sparse": True}, None], dtype=object),
+             bs_style=np.array("lbs"))
+    with pytest.raises(ValueError, match="allow_pickle"):  # the file really needs pickling
+        np.load(p, allow_pickle=False)["J_regressor_prior"]
+    m = load_body_model(p)
+    ref = load_body_model(smpl_npz[0])
+    assert m.kind == "smpl"
+    for name, buf in ref.named_buffers():
+        assert torch.equal(getattr(m, name), buf), name
+    # an object array in a key the model needs is one clear InputError naming file and key
+    bad = tmp_path / "object_weights.npz"
+    np.savez(bad, **{**d, "weights": np.array([None] * 3, dtype=object)})
+    with pytest.raises(InputError, match="'weights' cannot be read without pickling") as e:
+        load_body_model(bad)
+    assert e.value.path == bad
+    # a missing key still lists every key of the file, unread ones included
+    np.savez(bad, **{k: v for k, v in d.items() if k != "shapedirs"},
+             J_regressor_prior=np.array([None], dtype=object))
+    with pytest.raises(InputError, match="missing key 'shapedirs'.*J_regressor_prior"):
+        load_body_model(bad)
+
+
+def _float64_case(m, seed=11):
+    g = torch.Generator().manual_seed(seed)
+    betas = torch.randn(3, 10, generator=g, dtype=torch.float64)
+    go = random_rotation((3,), generator=g).double()
+    bp = axis_angle_to_matrix(0.4 * torch.randn(3, 21, 3, generator=g, dtype=torch.float64))
+    tr = torch.randn(3, 3, generator=g, dtype=torch.float64)
+    return betas, go, bp, tr
+
+
+@pytest.mark.parametrize("spec", ["npz", "pkl", "standin"])
+def test_float64_end_to_end(tmp_path, smpl_npz, spec):
+    if spec == "npz":
+        path = smpl_npz[0]
+    elif spec == "pkl":
+        path = tmp_path / "SMPL_NEUTRAL.pkl"
+        _write_official_pkl(path, smpl_npz[1])
+    else:
+        path = "standin"
+    m64 = load_body_model(path, dtype=torch.float64)
+    m32 = load_body_model(path)
+    assert m64.dtype == torch.float64 and m32.dtype == torch.float32
+    assert all(b.dtype == torch.float64 for b in m64.buffers() if b.is_floating_point())
+    assert m64.faces.dtype == torch.int64
+    betas, go, bp, tr = _float64_case(m64)
+    out = m64(betas, go, bp, tr)
+    j, p = m64.joints_and_points(betas, go, bp, tr, [0, 5, 7])
+    for t in (out.vertices, out.joints, out.R_global, j, p, m64.rest_joints(betas)):
+        assert t.dtype == torch.float64
+    out32 = m32(betas.float(), go.float(), bp.float(), tr.float())
+    assert out32.vertices.dtype == torch.float32
+    np.testing.assert_allclose(out.vertices.numpy(), out32.vertices.numpy(), atol=2e-5)
+    np.testing.assert_allclose(out.joints.numpy(), out32.joints.numpy(), atol=2e-5)
+    np.testing.assert_allclose(j.numpy(), out.joints[:, :22].numpy(), atol=1e-12)
+    np.testing.assert_allclose(p.numpy(), out.vertices[:, [0, 5, 7]].numpy(), atol=1e-12)
+    # float64 carries more than float32 can: equal to a float64 reference to 1e-12, not 1e-7
+    if spec == "npz":
+        _, d = smpl_npz
+        full = np.tile(np.eye(3), (24, 1, 1))
+        full[0], full[1:22] = go[0].numpy(), bp[0].numpy()
+        v_ref, j_ref = reference_forward(d, betas[0].numpy(), full, tr[0].numpy())
+        np.testing.assert_allclose(out.vertices[0].numpy(), v_ref, atol=1e-12)
+        np.testing.assert_allclose(out.joints[0].numpy(), j_ref, atol=1e-12)
+    with pytest.raises(ValueError, match="floating-point"):
+        load_body_model(path, dtype=torch.int32)
+
+
+def test_mixed_dtype_inputs_are_cast_to_the_model_dtype(smpl_npz):
+    """Documented behaviour: inputs of any floating dtype are cast to the model's dtype."""
+    m32 = load_body_model(smpl_npz[0])
+    m64 = load_body_model(smpl_npz[0], dtype=torch.float64)
+    betas, go, bp, tr = _float64_case(m64, seed=12)
+    ref32 = m32(betas.float(), go.float(), bp.float(), tr.float())
+    # float64 rotations (and the rest mixed) into a float32 model: float32 outputs, same numbers
+    mixed = m32(betas, go, bp.float(), tr)
+    assert mixed.vertices.dtype == torch.float32 and mixed.joints.dtype == torch.float32
+    assert torch.equal(mixed.vertices, ref32.vertices) and torch.equal(mixed.joints, ref32.joints)
+    j, p = m32.joints_and_points(betas.float(), go, bp, tr.float(), [1, 2])
+    assert j.dtype == p.dtype == torch.float32
+    assert torch.equal(j, ref32.joints[:, :22])
+    # float32 inputs into a float64 model: float64 outputs, equal to the float64 call on the
+    # same (float32-representable) values
+    up = m64(betas.float(), go.float(), bp.float(), tr.float())
+    same = m64(betas.float().double(), go.float().double(), bp.float().double(), tr.float().double())
+    assert up.vertices.dtype == torch.float64 and torch.equal(up.vertices, same.vertices)
+    # gradients flow back through the cast, in the input's own dtype
+    go64 = go.clone().requires_grad_(True)
+    m32(betas, go64, bp, tr).joints.sum().backward()
+    assert go64.grad.dtype == torch.float64 and torch.isfinite(go64.grad).all() and go64.grad.abs().max() > 0

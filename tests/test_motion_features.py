@@ -129,11 +129,11 @@ def test_shape_errors():
         motion.smpl_motion_features(None, torch.zeros(5, 3, 3), torch.zeros(4, 21, 3, 3), torch.zeros(5, 3))
 
 
-def test_standin_body_model_if_shipped():
+def test_standin_body_model():
+    """On the shipped stand-in (a missing asset fails here: it ships with the package)."""
     from smartmocap.body.model import STANDIN_PATH, load_body_model
 
-    if not STANDIN_PATH.exists():
-        pytest.skip("stand-in body model asset not generated yet")
+    assert STANDIN_PATH.is_file(), f"shipped asset missing: {STANDIN_PATH}"
     bm = load_body_model("standin")
     g = _gen(5)
     go, pose, transl = (a.float() for a in _random_smpl_motion(g, T=4))

@@ -90,7 +90,8 @@ def test_load_rejects_bad_file(tmp_path):
 def test_save_refuses_to_overwrite(tmp_path):
     path = tmp_path / "result.npz"
     save_result(path, _result())
-    with pytest.raises(InputError, match="already exists"):
+    with pytest.raises(InputError, match=r"already exists \(set overwrite to replace it\)") as e:
         save_result(path, _result(seed=1))
+    assert "--" not in e.value.problem  # the library names its argument, not a CLI flag
     save_result(path, _result(seed=1), overwrite=True)
     np.testing.assert_allclose(load_result(path)["betas"], _result(seed=1)["betas"].astype(np.float32))

@@ -10,9 +10,9 @@ import yaml
 from smartmocap.body.model import load_body_model
 from smartmocap.body.skeleton import JOINT_NAMES, PARENTS
 from smartmocap.cli.main import main
-from smartmocap.data.amass import read_amass
+from smartmocap.data.amass import estimate_floor, read_amass, sole_offset
 from smartmocap.data.bvh import Bvh, motion_from_rotations, read_bvh, write_bvh
-from smartmocap.data.retarget import axes_to_zup, load_mapping, retarget
+from smartmocap.data.retarget import RetargetConfig, axes_to_zup, load_mapping, retarget
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 
@@ -113,14 +113,15 @@ def test_bvh_round_trip_within_1cm(tmp_path, body_model, fps, order):
     assert clip.extra["retarget_residual_cm"].mean() < 0.5
     assert np.abs(clip.betas).max() < 0.3  # the stand-in's own proportions: betas stay near 0
     assert str(clip.extra["body_model"]) == "standin"
-    # floor: the lowest toes rest just above z = 0 (toe joint above the sole)
-    toes = joints[:, [10, 11], 2]
-    assert 0.0 < toes.min() < 0.06
+    # floor: the static-toe rule (estimate_floor) on the output toes puts the resting sole at z = 0
+    sole = sole_offset(body_model, torch.as_tensor(clip.betas))
+    assert estimate_floor(joints[:, [10, 11]], 30.0, sole, root_z=joints[:, 0, 2])[0] == pytest.approx(0.0, abs=1e-3)
+    assert clip.extra["contacts"].shape == (joints.shape[0], 4)
     # outputs beside the clip
     rows = list(csv.DictReader(open(out / "import_report.csv")))
     assert rows[0]["clip"] == "clip.bvh" and rows[0]["status"] == "ok"
     assert float(rows[0]["residual_cm_mean"]) == pytest.approx(clip.extra["retarget_residual_cm"].mean(), abs=1e-2)
-    assert yaml.safe_load((out / "config.yaml").read_text())["mapping"]["up_axis"] == "Y"
+    assert yaml.safe_load((out / "config.yaml").read_text())["_mapping"]["up_axis"] == "Y"
     # poses layout: hands zero
     assert clip.poses.shape == (joints.shape[0], 72) and np.all(clip.poses[:, 66:] == 0)
 
@@ -174,9 +175,221 @@ def test_presets_load_and_bad_mapping(tmp_path):
     assert {"Hips", "LeftUpLeg", "RightToeBase", "LeftHand"} <= cmu.bvh_joints()
     for m in (bandai, cmu):
         assert {JOINT_NAMES[t.smpl] for t in m.targets} | set(m.unmapped) == set(JOINT_NAMES[:J22])
+    # CMU maps the whole spine (spine2 included) and takes the root's correction for end joints
+    assert cmu.unmapped == [] and {"LowerBack", "Spine", "Spine1", "Neck1", "Head"} <= cmu.bvh_joints()
+    assert (bandai.end_correction, cmu.end_correction) == ("parent", "root")
+    bad_end = tmp_path / "bad_end.yaml"
+    bad_end.write_text(yaml.safe_dump({"joints": {"pelvis": "Hips"}, "end_correction": "child"}))
+    with pytest.raises(InputError, match="end_correction must be"):
+        load_mapping(bad_end)
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"joints": {"pelvis": "Hips", "tail": "Tail"}}))
     with pytest.raises(InputError, match="unknown SMPL body joint 'tail'"):
         load_mapping(bad)
     with pytest.raises(InputError, match="not found"):
         load_mapping(tmp_path / "none.yaml")
+
+
+# ---------------------------------------------------------------------------------------------
+# CMU skeleton (cgspeed BVH conversion): the spine must stay anatomical
+# ---------------------------------------------------------------------------------------------
+# (joint, parent, OFFSET in CMU units as in the cmu-mocap BVH files, SMPL joint driving it, SMPL
+# joint at the end of the bone it drives or None). The BVH is posed so that each CMU bone points
+# along its SMPL counterpart: its global rotation is the SMPL joint's times a fixed rest alignment.
+CMU_SKELETON = [
+    ("Hips", None, (0, 0, 0), "pelvis", None),
+    ("LHipJoint", "Hips", (0, 0, 0), "pelvis", "left_hip"),
+    ("LeftUpLeg", "LHipJoint", (1.36306, -1.79463, 0.83929), "left_hip", "left_knee"),
+    ("LeftLeg", "LeftUpLeg", (2.44811, -6.72613, 0), "left_knee", "left_ankle"),
+    ("LeftFoot", "LeftLeg", (2.56220, -7.03959, 0), "left_ankle", "left_foot"),
+    ("LeftToeBase", "LeftFoot", (0.15764, -0.43311, 2.32255), "left_foot", None),
+    ("RHipJoint", "Hips", (0, 0, 0), "pelvis", "right_hip"),
+    ("RightUpLeg", "RHipJoint", (-1.30552, -1.79463, 0.83929), "right_hip", "right_knee"),
+    ("RightLeg", "RightUpLeg", (-2.54253, -6.98555, 0), "right_knee", "right_ankle"),
+    ("RightFoot", "RightLeg", (-2.56826, -7.05623, 0), "right_ankle", "right_foot"),
+    ("RightToeBase", "RightFoot", (-0.16473, -0.45259, 2.36315), "right_foot", None),
+    ("LowerBack", "Hips", (0, 0, 0), "spine1", "spine2"),
+    ("Spine", "LowerBack", (0.02827, 2.03559, -0.19338), "spine2", "spine3"),
+    ("Spine1", "Spine", (0.05672, 2.04885, -0.04275), "spine3", None),
+    ("Neck", "Spine1", (0, 0, 0), "neck", "head"),
+    ("Neck1", "Neck", (-0.05417, 1.74624, 0.17202), "neck", "head"),
+    ("Head", "Neck1", (0.10407, 1.76136, -0.12397), "head", None),
+    ("LeftShoulder", "Spine1", (0, 0, 0), "left_collar", "left_shoulder"),
+    ("LeftArm", "LeftShoulder", (3.36241, 1.20089, -0.31121), "left_shoulder", "left_elbow"),
+    ("LeftForeArm", "LeftArm", (4.98300, 0, 0), "left_elbow", "left_wrist"),
+    ("LeftHand", "LeftForeArm", (3.48356, 0, 0), "left_wrist", None),
+    ("RightShoulder", "Spine1", (0, 0, 0), "right_collar", "right_shoulder"),
+    ("RightArm", "RightShoulder", (-3.13660, 1.37405, -0.40465), "right_shoulder", "right_elbow"),
+    ("RightForeArm", "RightArm", (-5.24190, 0, 0), "right_elbow", "right_wrist"),
+    ("RightHand", "RightForeArm", (-3.44417, 0, 0), "right_wrist", None),
+]
+CMU_UNIT = 0.056444
+SPINE = ("spine1", "spine2", "spine3", "neck")
+# the preset before the fix: spine2 unmapped, spine3 / neck on Spine1 / Neck1 directly
+OLD_CMU = {"name": "cmu-old", "up_axis": "Y", "units_to_m": CMU_UNIT, "unmapped": ["spine2"], "joints": {
+    "pelvis": {"bvh": "Hips", "weight": 0.5, "orient": "Hips"}, "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "left_ankle": "LeftFoot", "right_ankle": "RightFoot",
+    "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+    "spine1": {"bvh": "Spine", "weight": 0.3, "orient": "Spine"},
+    "spine3": {"bvh": "Spine1", "weight": 0.3, "orient": "Spine1"},
+    "neck": {"bvh": "Neck1", "weight": 0.3, "orient": "Neck1"},
+    "head": {"bvh": "Head", "weight": 0.3, "orient": "Head"},
+    "left_collar": {"bvh": "LeftShoulder", "weight": 0.5, "orient": "LeftShoulder"},
+    "right_collar": {"bvh": "RightShoulder", "weight": 0.5, "orient": "RightShoulder"},
+    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand"}}
+
+
+def _min_rotation_np(a, b):
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    s, c = np.linalg.norm(v), float(a @ b)
+    if s < 1e-12:
+        return np.eye(3)
+    return rot.axis_angle_to_matrix(torch.as_tensor(v / s * np.arctan2(s, c))).numpy()
+
+
+def _cmu_bvh(body_model, go_b, bp, transl_b, fps):
+    """A cgspeed-layout CMU BVH following an SMPL motion given in the body frame (Y up):
+    ``go_b (N,3,3)``, ``bp (N,21,3,3)``, ``transl_b (N,3)`` metres."""
+    from smartmocap.body.skeleton import JOINT_INDEX as JI
+
+    bm = body_model.double()
+    betas = torch.zeros(10, dtype=torch.float64)
+    out = bm(betas, go_b, bp, transl_b, return_vertices=False)
+    G, J = out.R_global.numpy(), out.joints.numpy()
+    rest = bm.rest_joints(betas).numpy()
+    names = [c[0] for c in CMU_SKELETON]
+    parents = [-1 if c[1] is None else names.index(c[1]) for c in CMU_SKELETON]
+    offsets = np.array([c[2] for c in CMU_SKELETON], dtype=np.float64)
+    Gc = np.zeros((G.shape[0], len(names), 3, 3))
+    for j, (_, _, _, drv, end) in enumerate(CMU_SKELETON):
+        A = np.eye(3)
+        if end is not None:  # the CMU rest bone onto the SMPL rest bone
+            child = parents.index(j)
+            A = _min_rotation_np(offsets[child], rest[JI[end]] - rest[JI[drv]])
+        Gc[:, j] = G[:, JI[drv]] @ A
+    L = np.stack([Gc[:, j] if p < 0 else np.swapaxes(Gc[:, p], -1, -2) @ Gc[:, j] for j, p in enumerate(parents)], 1)
+    root = J[:, 0] + G[:, 0] @ np.array([0.0, 0.024, 0.0])  # CMU's Hips sits a little above SMPL's pelvis
+    channels = [["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]] + \
+        [["Zrotation", "Yrotation", "Xrotation"]] * (len(names) - 1)
+    motion = motion_from_rotations(L, root / CMU_UNIT, channels, offsets)
+    ends = {names.index("Head"): np.array([0.0372, 1.77044, -0.06241]),
+            names.index("LeftToeBase"): np.array([0.0, 0.0, 1.18966]),
+            names.index("RightToeBase"): np.array([0.0, 0.0, 1.21082]),
+            names.index("LeftHand"): np.array([0.71526, 0, 0]), names.index("RightHand"): np.array([-0.62253, 0, 0])}
+    return Bvh(names, parents, offsets, channels, 1.0 / fps, motion, ends)
+
+
+def _euler(n, angles):
+    """{joint index 1..21: (N, 3) XYZ radians} -> (N, 21, 3, 3) local rotations."""
+    e = np.zeros((n, 21, 3))
+    for j, a in angles.items():
+        e[:, j - 1] = a
+    return rot.euler_to_matrix(torch.as_tensor(e), "XYZ")
+
+
+def _walk_source(body_model, n=360, fps=120.0):
+    """The built-in walk in the body frame, with a swaying spine and a nodding head."""
+    from smartmocap.synth.motion import BODY_TO_WORLD, builtin_motion
+
+    m = builtin_motion(n, fps)
+    B = torch.as_tensor(BODY_TO_WORLD)
+    go = B.T @ rot.axis_angle_to_matrix(torch.as_tensor(m.global_orient))
+    bp = rot.axis_angle_to_matrix(torch.as_tensor(m.body_pose.reshape(n, 21, 3)))
+    ph = 2 * np.pi * 0.9 * np.arange(n) / fps
+    sway = _euler(n, {3: np.stack([0.05 + 0.03 * np.sin(ph), 0 * ph, 0.05 * np.sin(ph)], -1),
+                      6: np.stack([0.03 * np.sin(ph), 0 * ph, 0.04 * np.sin(ph)], -1),
+                      9: np.stack([0.02 * np.sin(ph), 0.05 * np.sin(ph), 0.03 * np.sin(ph)], -1),
+                      12: np.stack([0.08 * np.sin(2 * ph), 0 * ph, 0 * ph], -1)})
+    bp = bp @ sway
+    tr = (B.T @ torch.as_tensor(m.transl)[..., None])[..., 0]
+    return go, bp, tr
+
+
+def _jump_source(body_model, n=240, fps=120.0):
+    """A standing jump in the body frame: crouch with the trunk leaning forward and the arms
+    swinging back, take-off, 0.4 s of flight, landing in a crouch, standing up."""
+    t = np.arange(n) / fps
+    bend = np.interp(t, [0, 0.3, 0.55, 0.65, 1.05, 1.25, 1.6, 2.0], [0, 1, 1, 0, 0.2, 0.9, 0.2, 0])
+    z = np.zeros(n)
+    arms = np.interp(t, [0, 0.5, 0.65, 1.0, 1.6, 2.0], [0, -0.8, 0.9, 0.3, 0, 0])
+    ang = {}
+    for hip, knee, ankle in ((1, 4, 7), (2, 5, 8)):
+        ang[hip] = np.stack([-1.1 * bend, z, z], -1)
+        ang[knee] = np.stack([1.6 * bend, z, z], -1)
+        ang[ankle] = np.stack([-0.5 * bend, z, z], -1)
+    for j, k in ((3, 0.25), (6, 0.15), (9, 0.1)):  # the trunk leans forward in the crouch
+        ang[j] = np.stack([k * bend, z, z], -1)
+    ang[12] = np.stack([-0.2 * bend, z, z], -1)  # and the neck keeps the head level
+    for sh, el, sgn in ((16, 18, 1.0), (17, 19, -1.0)):
+        ang[sh] = np.stack([arms, z, -sgn * 1.2 * np.ones(n)], -1)
+        ang[el] = np.stack([z, -sgn * (0.3 + 0.2 * bend), z], -1)
+    bp = _euler(n, ang)
+    go = torch.eye(3, dtype=torch.float64).expand(n, 3, 3)
+    # root height: feet on the ground (the lower toe at its rest height) except in flight
+    bm = body_model.double()
+    J = bm(torch.zeros(10, dtype=torch.float64), go, bp, torch.zeros(n, 3, dtype=torch.float64),
+           return_vertices=False).joints.numpy()
+    rest_toe = bm.rest_joints(torch.zeros(10, dtype=torch.float64))[10, 1].item()
+    y = rest_toe - J[:, [10, 11], 1].min(-1)
+    flight = (t > 0.65) & (t < 1.05)
+    y[flight] += 4.9 * (t[flight] - 0.65) * (1.05 - t[flight])  # a ballistic arc, 0.2 m up
+    tr = torch.as_tensor(np.stack([z, y + 1.0, 0.3 * t], -1))
+    return go, bp, tr
+
+
+def _spine_angles(poses):
+    """Mean local rotation angle (deg) of the SPINE joints: ``poses (N, 72)`` axis-angle."""
+    from smartmocap.body.skeleton import JOINT_INDEX as JI
+
+    aa = poses[:, :66].reshape(-1, 22, 3)
+    return {k: float(np.degrees(np.linalg.norm(aa[:, JI[k]], axis=-1)).mean()) for k in SPINE}
+
+
+@pytest.mark.parametrize("kind", ["walk", "jump"])
+def test_cmu_preset_keeps_the_spine_anatomical(tmp_path, body_model, capsys, kind):
+    go, bp, tr = (_walk_source if kind == "walk" else _jump_source)(body_model)
+    truth = _spine_angles(torch.cat([rot.matrix_to_axis_angle(go)[:, None], rot.matrix_to_axis_angle(bp),
+                                     torch.zeros(go.shape[0], 2, 3, dtype=torch.float64)], 1).reshape(-1, 72).numpy())
+    assert max(truth.values()) < 15  # the source motion is anatomical
+    write_bvh(tmp_path / "01_01.bvh", _cmu_bvh(body_model, go, bp, tr, 120.0))
+    bvh = read_bvh(tmp_path / "01_01.bvh")
+    assert bvh.fps == 120.0 and "LowerBack" in bvh.names and "Neck1" in bvh.names
+    out = tmp_path / "out"
+    assert main(["import-bvh", str(tmp_path / "01_01.bvh"), "--preset", "cmu", "--out", str(out),
+                 "--threads", "1"]) == 0
+    clip = read_amass(out / "01_01.npz")
+    assert clip.poses.shape[0] == (go.shape[0] - 1) // 4 + 1  # 120 -> 30 fps
+    got = _spine_angles(clip.poses)
+    for k in SPINE:
+        assert got[k] < 40, (k, got)
+    # the spine's bone directions are reported per clip, in the report and in the printed line
+    row = next(csv.DictReader(open(out / "import_report.csv")))
+    assert float(row["direction_deg_spine"]) < 10
+    for c in ("left_leg", "right_leg", "left_arm", "right_arm"):
+        assert float(row[f"direction_deg_{c}"]) < 10
+    err = capsys.readouterr().err
+    assert f"spine {float(row['direction_deg_spine']):.1f}" in err
+    if kind == "walk":
+        # the preset before the fix (spine2 unmapped) folds the spine on the same clip
+        old = tmp_path / "old.yaml"
+        old.write_text(yaml.safe_dump(OLD_CMU))
+        res = retarget(bvh, load_mapping(old), body_model)
+        assert _spine_angles(res.clip.poses)["spine2"] > 90
+
+
+def test_direction_error_per_chain_adds_up(tmp_path, body_model):
+    from smartmocap.body.skeleton import JOINT_INDEX as JI
+    from smartmocap.data.retarget import CHAINS, mapped_bones
+
+    go, bp, tr = _jump_source(body_model, n=120)
+    bvh = _cmu_bvh(body_model, go, bp, tr, 120.0)
+    mapping = load_mapping("cmu")
+    res = retarget(bvh, mapping, body_model, RetargetConfig(pose_iters=30))
+    assert set(res.direction_deg_chains) == set(CHAINS)
+    bones = mapped_bones(mapping)
+    counts = {c: sum(1 for j, _, _ in bones if j in {JI[n] for n in CHAINS[c]}) for c in CHAINS}
+    assert counts["spine"] == 5 and sum(counts.values()) == len(bones)  # spine1..head all mapped
+    total = sum(counts[c] * res.direction_deg_chains[c] for c in CHAINS) / len(bones)
+    np.testing.assert_allclose(total, res.direction_deg, atol=1e-9)

@@ -87,8 +87,9 @@ def test_distractor_is_tracked_out(tmp_path):
 
 def test_write_refuses_to_overwrite(tmp_path):
     write_sequence(tmp_path, _cfg(names=("a", "b")), _kp(), np.arange(6))
-    with pytest.raises(InputError, match="already exists"):
+    with pytest.raises(InputError, match=r"already exists \(set overwrite to replace the sequence\)") as e:
         write_sequence(tmp_path, _cfg(names=("a",)), _kp(C=1, T=2), np.arange(2))
+    assert "--" not in e.value.problem  # the library names its argument, not a CLI flag
     write_sequence(tmp_path, _cfg(names=("a",)), _kp(C=1, T=2), np.arange(2), overwrite=True)
     seq = load_sequence(tmp_path)  # the old camera b and frames 2..5 are gone
     assert seq.camera_names == ["a"] and seq.num_frames == 2

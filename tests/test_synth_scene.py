@@ -187,7 +187,7 @@ def test_amass_motion_input(tmp_path):
     np.testing.assert_allclose(gt["joints"][0, 0, :2], 0.0, atol=1e-4)
     assert abs(gt["joints"][..., 2].min()) < 0.15
     cfg = yaml.safe_load((out / "synth_config.yaml").read_text())
-    assert cfg["frames"] == 20 and cfg["motion_source"].endswith("clip.npz") and cfg["rig"] == "rich"
+    assert cfg["frames"] == 20 and cfg["_scene"]["motion_source"].endswith("clip.npz") and cfg["rig"] == "rich"
 
 
 def test_bad_input_one_clear_message(tmp_path, capsys):
@@ -200,7 +200,9 @@ def test_bad_input_one_clear_message(tmp_path, capsys):
         (["--rig", "tripods"], "unknown rig 'tripods'; known rigs: static-ring, rich"),
         (["--format", "BODY_99"], "unknown keypoint format 'BODY_99'"),
         (["--drop", "1.5"], "drop must be a probability"),
-        (["--frames", "0"], "--frames must be >= 1"),
+        (["--frames", "0"], "frames must be >= 1"),
+        (["--set", "nosie_px=3"], "unknown config key 'nosie_px' (did you mean 'noise_px'?)"),
+        (["--set", "frames=many"], "config key 'frames' must be an integer, got 'many'"),
     ]
     for extra, message in cases:
         out = tmp_path / "x"
@@ -230,7 +232,7 @@ def test_rig_that_never_sees_the_subject(tmp_path, monkeypatch):
 
 def test_overwrite_protection(tmp_path):
     make_scene(SynthConfig(out=str(tmp_path), rig="mono-static", frames=3))
-    with pytest.raises(InputError, match="already exists; pass --overwrite"):
+    with pytest.raises(InputError, match=r"already exists \(set overwrite to replace the scene\)"):
         make_scene(SynthConfig(out=str(tmp_path), rig="mono-static", frames=3))
     make_scene(SynthConfig(out=str(tmp_path), rig="mono-moving", frames=4, overwrite=True))
     assert load_result(tmp_path / "gt.npz")["moving"].tolist() == [True]
@@ -271,3 +273,41 @@ def test_cli_synth_then_inspect(tmp_path, capsys):
     assert main(["synth", "--rig", "phones", "--out", str(out), "--frames", "3"]) == 2  # no silent overwrite
     people = json.loads((out / "keypoints" / "cam1" / keypoint_file_name("cam1", 0)).read_text())["people"]
     assert 1 <= len(people) <= 2
+
+
+def test_cli_config_file_and_set(tmp_path, capsys):
+    """synth_config.yaml loads back as --config; flags and --set override it; the library's
+    messages name config fields, not flags."""
+    first, second, third = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert main(["synth", "--rig", "mono-static", "--out", str(first), "--frames", "4", "--seed", "3",
+                 "--set", "noise_px=0.5"]) == 0
+    cfg = yaml.safe_load((first / "synth_config.yaml").read_text())
+    assert (cfg["rig"], cfg["frames"], cfg["seed"], cfg["noise_px"]) == ("mono-static", 4, 3, 0.5)
+    assert cfg["_scene"]["cameras"][0]["name"] == "cam1" and cfg["_scene"]["motion_source"] == "builtin"
+    # the same settings from the written config: the same scene
+    assert main(["synth", "--config", str(first / "synth_config.yaml"), "--out", str(second)]) == 0
+    for f in sorted(p.relative_to(first) for p in first.rglob("*") if p.is_file()):
+        if f.name != "synth_config.yaml":  # it names its own output folder
+            assert (first / f).read_bytes() == (second / f).read_bytes(), f
+    # --set beats the flags, which beat the file
+    assert main(["synth", "--config", str(first / "synth_config.yaml"), "--out", str(third), "--seed", "4",
+                 "--set", "seed=5", "--set", "frames=3"]) == 0
+    cfg = yaml.safe_load((third / "synth_config.yaml").read_text())
+    assert (cfg["seed"], cfg["frames"], cfg["out"]) == (5, 3, str(third))
+    capsys.readouterr()
+    assert main(["synth", "--rig", "phones"]) == 2
+    assert "missing required config key 'out': give it with --out" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["synth", "--help-config"])
+    assert e.value.code == 0
+    listing = capsys.readouterr().out
+    assert "noise_px (float; default 2.0)" in listing and "Pixel noise std" in listing
+
+
+def test_library_messages_name_config_fields():
+    for kw, message in [({"frames": 0}, "frames must be >= 1"), ({"fps": -1.0}, "fps must be positive"),
+                        ({"rig": "static-ring", "num_cameras": 0}, "num_cameras must be >= 1"),
+                        ({"noise_px": -1.0}, "noise_px must be >= 0")]:
+        with pytest.raises(InputError, match=message) as e:
+            scene_mod.validate_config(SynthConfig(out="unused", **kw))
+        assert "--" not in str(e.value)

@@ -1,20 +1,24 @@
 import csv
 import math
+import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, DistributedSampler
 
 from smartmocap.cli.main import main
+from smartmocap.data.poses import PoseFrameDataset
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.motion import motion_features
 from smartmocap.priors import MotionVAE, PoseVAE
+from smartmocap.priors import train as train_mod
 from smartmocap.priors.losses import kl_weight, motion_vae_loss, pose_joints
-from smartmocap.priors.train import (NonFiniteLossError, PoseFrameDataset, TrainConfig, learning_rate,
-                                     load_config, train_prior)
+from smartmocap.priors.tasks import TASKS, MotionTask, PoseTask, make_task
+from smartmocap.priors.train import NonFiniteLossError, TrainConfig, learning_rate, load_config, train_prior
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "prior"
 
@@ -116,7 +120,8 @@ def test_resume_continues_exactly(tmp_path):
     train, val = TinyWindows(32, 0), TinyWindows(8, 1)
     stats = _stats(train)
     full = train_prior(_cfg(tmp_path, out=str(tmp_path / "a"), epochs=4), datasets=(train, val), stats=stats)
-    part = train_prior(_cfg(tmp_path, out=str(tmp_path / "b"), epochs=4, max_steps=8), datasets=(train, val), stats=stats)
+    part = train_prior(_cfg(tmp_path, out=str(tmp_path / "b"), epochs=4, max_steps=8), datasets=(train, val),
+                       stats=stats)
     assert torch.load(part / "last.pt", weights_only=True)["epoch"] == 2
     resumed = train_prior(_cfg(tmp_path, out=str(tmp_path / "b"), epochs=4), resume=part / "last.pt",
                           datasets=(train, val), stats=None)
@@ -135,17 +140,122 @@ def test_nan_stops_with_epoch_step_and_batch(tmp_path):
     cfg = _cfg(tmp_path, batch_size=16)
     with pytest.raises(NonFiniteLossError, match=r"input batch at epoch 0, step 0, batch 0 \(clips \[.*1.*\]\)"):
         train_prior(cfg, datasets=(train, None), stats=(mean, std))
-    assert (tmp_path / "run" / "nonfinite_batch.pt").is_file()
+    saved = torch.load(tmp_path / "run" / "nonfinite_batch.pt", weights_only=True)
+    assert (saved["epoch"], saved["step"], saved["batch_index"]) == (0, 0, 0)
+    assert not torch.isfinite(saved["batch"]["x"]).all()
+    assert not (tmp_path / "run" / "last.pt").exists()  # no checkpoint of the diverged weights
+
+
+def _epoch_order(ds, seed=0, epoch=0):
+    s = DistributedSampler(ds, num_replicas=1, rank=0, shuffle=True, seed=seed, drop_last=True)
+    s.set_epoch(epoch)
+    return list(s)
+
+
+def test_nan_inside_a_log_window_names_its_exact_step(tmp_path):
+    """The finiteness check runs every log_every steps, yet names the first bad step exactly."""
+    train = TinyWindows(64, 0)  # batch 8: 8 steps per epoch
+    stats = _stats(train)
+    bad_item = _epoch_order(train)[5 * 8 + 3]  # in the 6th batch of epoch 0 (step 5)
+    train.x[bad_item, 7, 2, 4] = float("inf")
+    cfg = _cfg(tmp_path, log_every=4, epochs=2)
+    with pytest.raises(NonFiniteLossError) as e:
+        train_prior(cfg, datasets=(train, None), stats=stats)
+    assert (e.value.epoch, e.value.step, e.value.batch) == (0, 5, 5)
+    assert e.value.window == (4, 7) and bad_item // 4 in e.value.clips
+    msg = str(e.value)
+    assert "from NaN/inf in the input batch at epoch 0, step 5, batch 5" in msg and "steps 4-7" in msg
+    saved = torch.load(tmp_path / "run" / "nonfinite_batch.pt", weights_only=True)
+    assert (saved["step"], saved["batch_index"], saved["window_steps"]) == (5, 5, [4, 7])
+    assert torch.equal(saved["batch"]["x"].isinf().nonzero()[:, 1:], torch.tensor([[7, 2, 4]]))
+    assert not math.isfinite(saved["loss"])
+    assert not (tmp_path / "run" / "last.pt").exists()
+
+
+def test_diverging_weights_stop_without_blaming_the_input(tmp_path):
+    train = TinyWindows(32, 0)
+    cfg = _cfg(tmp_path, lr=1e30, log_every=3, epochs=3)
+    with pytest.raises(NonFiniteLossError, match=r"non-finite loss \((nan|inf)\) at epoch \d+, step \d+") as e:
+        train_prior(cfg, datasets=(train, None), stats=_stats(train))
+    assert "input batch" not in str(e.value)
+    lo, hi = e.value.window
+    assert lo <= e.value.step <= hi and hi - lo < 3
+
+
+_SYNCS = ("item", "tolist", "__bool__", "__float__", "__int__", "numpy", "cpu")
+
+
+def _count_host_syncs(monkeypatch) -> Counter:
+    """Count tensor -> host reads (``.item()``, ``bool(t)``, ...) by the calling code's file.
+    Not counted: the optimizer's CPU step counters, and the data sets and DataLoader, which
+    work on CPU tensors before the batch goes to the device."""
+    counts: Counter = Counter()
+    for name in _SYNCS:
+        orig = getattr(torch.Tensor, name)
+
+        def wrapped(self, *a, _orig=orig, _name=name, **k):
+            caller = sys._getframe(1).f_code.co_filename.replace("\\", "/")
+            if not any(f"/{d}/" in caller for d in ("torch/optim", "torch/utils/data", "smartmocap/data", "tests")):
+                counts[(_name, Path(caller).name)] += 1
+            return _orig(self, *a, **k)
+
+        monkeypatch.setattr(torch.Tensor, name, wrapped)
+    return counts
+
+
+@pytest.mark.parametrize("prior", [
+    "motion",
+    "pose",
+])
+def test_hot_loop_has_no_per_step_host_sync(tmp_path, monkeypatch, prior):
+    """Host reads do not grow with the number of steps, except for the log-step checks."""
+    g = torch.Generator().manual_seed(0)
+    poses = 0.3 * torch.randn(64, 21, 3, generator=g)
+
+    def syncs(n_items: int, log_every: int, name: str) -> int:
+        if prior == "motion":
+            train, stats = TinyWindows(n_items, 0), _stats(TinyWindows(n_items, 0))
+            cfg = _cfg(tmp_path, out=str(tmp_path / name), epochs=1, log_every=log_every, mirror=True)
+        else:
+            train, stats = PoseFrameDataset([poses[:n_items]]), None
+            cfg = _cfg(tmp_path, out=str(tmp_path / name), epochs=1, log_every=log_every, mirror=True, prior="pose",
+                       pose_hidden=16, pose_latent=4)
+        counts = _count_host_syncs(monkeypatch)
+        train_prior(cfg, datasets=(train, None), stats=stats, rest_joints=torch.zeros(22, 3))
+        monkeypatch.undo()
+        return sum(counts.values())
+
+    two_steps, eight_steps = syncs(16, 100, "a"), syncs(64, 100, "b")
+    assert two_steps == eight_steps > 0  # one epoch's reads: the end-of-epoch check, log row, checkpoint
+    every_step = syncs(64, 1, "c")  # a check after every one of the 8 steps
+    assert every_step > eight_steps and (every_step - eight_steps) % 8 == 0
 
 
 def test_existing_run_needs_overwrite(tmp_path):
     train = TinyWindows(16, 0)
     cfg = _cfg(tmp_path, epochs=1)
     train_prior(cfg, datasets=(train, None), stats=_stats(train))
-    with pytest.raises(InputError, match="--overwrite"):
+    with pytest.raises(InputError, match="already holds a training run.*overwrite"):
         train_prior(cfg, datasets=(train, None), stats=_stats(train))
     train_prior(cfg, datasets=(train, None), stats=_stats(train), overwrite=True)
     assert len(_log(tmp_path / "run")) == 1
+
+
+def test_tasks_give_the_loop_everything_it_needs():
+    motion, pose = make_task(TrainConfig(prior="motion", width=16, latent=8)), make_task(TrainConfig(prior="pose"))
+    assert isinstance(motion, MotionTask) and isinstance(pose, PoseTask) and set(TASKS) == {"motion", "pose"}
+    assert motion.metric_names[0] == "val_mpjpe_cm" and pose.metric_names[0] == "val_rot_deg"
+    assert isinstance(motion.build_model(), MotionVAE) and isinstance(pose.build_model(), PoseVAE)
+    assert train_mod.PoseFrameDataset is PoseFrameDataset  # kept importable from train.py
+    m = motion.build_model().eval()
+    batch = {"x": TinyWindows(4, 0).x}
+    with torch.no_grad():
+        sums = motion.eval_sums(m, batch, torch.device("cpu"))
+    assert sums.shape == (len(motion.metric_names) + 1,) and sums.dtype == torch.float64 and float(sums[-1]) == 4
+    loss, terms = motion.loss(m.train(), batch, torch.device("cpu"), torch.Generator().manual_seed(0), 0.5)
+    assert loss.dim() == 0 and set(terms) == set(motion.terms)
+    loss, rec, kl = float(loss.detach()), float(terms["rec"].detach()), float(terms["kl"].detach())
+    assert loss == pytest.approx(5.0 * rec + 0.5 * kl, rel=1e-5)
 
 
 def test_pose_prior_trains(tmp_path):
@@ -223,13 +333,15 @@ def _write_clips(folder: Path, n: int, frames: int = 60):
 
 @pytest.mark.parametrize("config", ["pose.yaml", "cpu.yaml"])
 def test_cli_trains_on_a_clip_folder(tmp_path, config):
-    pytest.importorskip("smartmocap.data.windows")
     _write_clips(tmp_path / "clips", 5)
     out = tmp_path / "run"
     args = ["train-prior", "--config", str(CONFIGS / config), "--data", str(tmp_path / "clips"), "--out", str(out),
-            "--max-steps", "3", "--batch-size", "4", "--no-progress"]
+            "--max-steps", "3", "--batch-size", "4", "--no-progress", "--set", "log_every=2", "--set", "seed=5"]
     assert main(args) == 0
     assert (out / "weights.pt").is_file() and (out / "config.yaml").is_file()
+    resolved = load_config(out / "config.yaml")
+    assert (resolved.log_every, resolved.seed, resolved.batch_size) == (2, 5, 4)
+    assert resolved.data == [str(tmp_path / "clips")]
     assert main(args) == 2  # the run exists: needs --overwrite
     assert main(["train-prior", "--resume", str(out / "last.pt"), "--max-steps", "4", "--no-progress"]) == 0
     assert int(_log(out)[-1]["step"]) == 4

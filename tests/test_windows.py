@@ -1,6 +1,7 @@
 """Training windows: canonical features, split by clip, feature statistics."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,3 +142,49 @@ def test_speed_augmentation_plays_clips_faster_or_slower(clips, body_model):
         assert torch.isfinite(x).all() and torch.allclose(pos[0, 0, :2], torch.zeros(2), atol=1e-5)
     with pytest.raises(ValueError, match="speed_range"):
         MotionWindowDataset(clips, body_model, speed_range=(1.2, 0.8))
+
+
+def test_windows_put_the_mean_shape_sole_on_the_floor(tmp_path, body_model):
+    """A clip floored with its own (taller) shape: the mean-shape windows are floored again."""
+    from smartmocap.data.amass import FloorConfig, put_floor_at_zero, read_amass, sole_offset
+    from smartmocap.data.windows import mean_shape_floor
+
+    n = 30
+    poses = np.zeros((n, 72))
+    poses[:, 0] = math.pi / 2  # standing upright in the Z-up world
+    betas = np.zeros(10)
+    betas[0] = 2.0  # the first shape component changes the body's size
+    clip = AmassClip(poses, np.tile([0.3, -0.2, 1.5], (n, 1)), betas, "neutral", 30.0)
+    clip, _ = put_floor_at_zero(clip, body_model, FloorConfig())
+    write_clip(tmp_path / "tall.npz", clip)
+    clip = read_amass(tmp_path / "tall.npz")
+
+    def lowest_mean_shape_vertex(z_shift):
+        from smartmocap.data.amass import clip_tensors
+
+        go, bp, tr = (a[:1] for a in clip_tensors(clip, torch.float32))
+        out = body_model(torch.zeros(10), go, bp, tr, return_vertices=True)
+        return float(out.vertices[..., 2].min()) - z_shift
+
+    raw = MotionWindowDataset([tmp_path / "tall.npz"], body_model, refloor=False)
+    fixed = MotionWindowDataset([tmp_path / "tall.npz"], body_model)
+    shift = float(raw.joints_w[0][0, 0, 2] - fixed.joints_w[0][0, 0, 2])
+    assert abs(lowest_mean_shape_vertex(0.0)) > 0.01  # the bias: the own-shape floor misplaces the mean shape
+    assert abs(lowest_mean_shape_vertex(shift)) < 0.003  # after the fix the mean-shape sole is on z = 0
+    assert abs(mean_shape_floor(fixed.joints_w[0], 30.0, sole_offset(body_model))) < 1e-6
+
+
+def test_assign_splits_pool_and_test_patterns():
+    from smartmocap.data.windows import assign_splits
+
+    d1 = [Path(f"/d1/dataset-1_walk_{i:03d}.npz") for i in range(20)]
+    d2 = [Path(f"/d2/dataset-2_run_normal_{i:03d}.npz") for i in range(1, 9)]
+    s = assign_splits(d1 + d2, 0.2, 0, val_pool=["dataset-1_*"], test=["dataset-2_*_00[123]"])
+    assert [p.stem[-3:] for p in s["test"]] == ["001", "002", "003"]
+    assert len(s["val"]) == 4 and all(p.parent.name == "d1" for p in s["val"])
+    assert set(s["train"]) == set(d1 + d2) - set(s["val"]) - set(s["test"])
+    # the pool's validation split is the one split_clips gives on the pool alone (dataset-1's split
+    # survives adding dataset-2)
+    assert s["val"] == split_clips(d1, 0.2, 0)[1]
+    assert assign_splits(d1, 0.2, 0) == {"train": split_clips(d1, 0.2, 0)[0], "val": split_clips(d1, 0.2, 0)[1],
+                                        "test": []}

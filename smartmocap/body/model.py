@@ -8,6 +8,16 @@ joints stay at rest. Because a joint at rest moves rigidly with its parent, the 
 of every joint beyond the 22 body joints are folded onto its wrist at load time, so skinning and
 forward kinematics run over 22 joints only (exactly equal to the full model at rest hands).
 Likewise only the first 21 * 9 = 189 pose-blend columns can be non-zero and are kept.
+
+Precision: a model holds its buffers in one floating dtype, chosen at load time
+(``load_body_model(..., dtype=torch.float64)``) or changed with ``.double()`` / ``.float()``.
+Every floating input (betas, rotations, translation) is cast to the model's dtype, so outputs are
+always in the model's dtype: a float64 pose given to a float32 model is rounded to float32 (and
+gradients flow back through the cast in the input's own dtype).
+
+``.npz`` files are opened with ``allow_pickle=False`` and only the arrays the model needs are
+decoded, so extra keys that would need pickling (e.g. SMPL+H's ``J_regressor_prior`` or a
+``bs_style`` string object) are ignored instead of aborting the load.
 """
 
 from __future__ import annotations
@@ -51,13 +61,16 @@ class BodyModel(nn.Module):
     when the model has no pose correctives), ``J_regressor (24,V)``, ``weights (V,22)`` (hand and
     finger weights folded onto the wrists), ``faces (F,3)`` long, ``parents (24,)`` long,
     ``J_template (24,3)`` and ``J_shapedirs (24,3,B)`` (the regressor applied to the template and
-    to the shape directions, for the fast joints path).
+    to the shape directions, for the fast joints path). Floating buffers have dtype ``dtype``
+    (derived ones are computed in float64 first); floating inputs are cast to it (module docstring).
     """
 
     def __init__(self, v_template: np.ndarray, shapedirs: np.ndarray, posedirs: np.ndarray,
                  J_regressor: np.ndarray, weights: np.ndarray, faces: np.ndarray, kind: str,
                  landmarks: dict[str, int], dtype: torch.dtype = torch.float32):
         super().__init__()
+        if not dtype.is_floating_point:
+            raise ValueError(f"dtype must be a floating-point torch dtype; got {dtype}")
         V = v_template.shape[0]
         assert shapedirs.shape[:2] == (V, 3) and J_regressor.shape == (NUM_JOINTS, V)
         assert weights.shape == (V, NUM_BODY_JOINTS) and posedirs.shape[:2] == (V, 3)
@@ -83,13 +96,23 @@ class BodyModel(nn.Module):
     def num_vertices(self) -> int:
         return int(self.v_template.shape[0])
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """Floating dtype of the buffers and of every output."""
+        return self.v_template.dtype
+
+    def _cast(self, x: Tensor) -> Tensor:
+        """An input in the model's dtype (and on its device); a no-op when it already is."""
+        return x.to(device=self.v_template.device, dtype=self.v_template.dtype)
+
     def _betas(self, betas: Tensor) -> Tensor:
         b = betas.shape[-1]
         if b > self.num_betas:
             raise ValueError(f"betas has {b} values; this {self.kind} model has {self.num_betas}")
+        betas = self._cast(betas)
         if b < self.num_betas:
             betas = torch.nn.functional.pad(betas, (0, self.num_betas - b))
-        return betas.to(self.v_template.dtype)
+        return betas
 
     def rest_joints(self, betas: Tensor) -> Tensor:
         """Rest-pose joints of a shape. ``betas (..., B)`` -> ``(..., 24, 3)``."""
@@ -100,6 +123,7 @@ class BodyModel(nn.Module):
         if global_orient.shape[-2:] != (3, 3) or body_pose.shape[-3:] != (NUM_BODY_JOINTS - 1, 3, 3):
             raise ValueError("global_orient must be (...,3,3) and body_pose (...,21,3,3) rotation "
                              f"matrices; got {tuple(global_orient.shape)} and {tuple(body_pose.shape)}")
+        global_orient, body_pose = self._cast(global_orient), self._cast(body_pose)
         lead = torch.broadcast_shapes(global_orient.shape[:-2], body_pose.shape[:-3])
         return torch.cat([global_orient.expand(lead + (3, 3))[..., None, :, :],
                           body_pose.expand(lead + (NUM_BODY_JOINTS - 1, 3, 3))], dim=-3)
@@ -135,14 +159,16 @@ class BodyModel(nn.Module):
         """Pose the body.
 
         ``betas (..., B')`` with ``B' <= num_betas`` (zero-padded), ``global_orient (..., 3, 3)``,
-        ``body_pose (..., 21, 3, 3)``, ``transl (..., 3)``; leading dims broadcast.
-        -> ``BodyOutput(vertices (..., V, 3) | None, joints (..., 24, 3), R_global (..., 24, 3, 3))``.
+        ``body_pose (..., 21, 3, 3)``, ``transl (..., 3)``; leading dims broadcast; inputs are cast
+        to :attr:`dtype`.
+        -> ``BodyOutput(vertices (..., V, 3) | None, joints (..., 24, 3), R_global (..., 24, 3, 3))``,
+        all in :attr:`dtype`.
         """
         betas = self._betas(betas)
         R_local = self._pose(global_orient, body_pose)
         R_g, J_p, A = self._posed_joints(R_local, self.rest_joints(betas))
         lead = torch.broadcast_shapes(R_g.shape[:-3], betas.shape[:-1], transl.shape[:-1])
-        tr = transl.to(J_p.dtype)[..., None, :]
+        tr = self._cast(transl)[..., None, :]
         joints = (J_p + tr).expand(lead + J_p.shape[-2:])
         R_g = R_g.expand(lead + R_g.shape[-3:])
         verts = None
@@ -156,7 +182,7 @@ class BodyModel(nn.Module):
 
         Same inputs as :meth:`forward` plus ``vertex_ids (P,)`` -> ``joints (..., 22, 3)``,
         ``points (..., P, 3)``; equal to ``forward(...).joints[..., :22]`` and
-        ``forward(...).vertices[..., vertex_ids, :]``.
+        ``forward(...).vertices[..., vertex_ids, :]``; inputs are cast to :attr:`dtype`.
         """
         betas = self._betas(betas)
         ids = torch.as_tensor(np.asarray(vertex_ids, dtype=np.int64) if not isinstance(vertex_ids, Tensor)
@@ -164,7 +190,7 @@ class BodyModel(nn.Module):
         R_local = self._pose(global_orient, body_pose)
         J_rest = self.rest_joints(betas)[..., :NUM_BODY_JOINTS, :]
         _, J_p, A = lbs.forward_kinematics(R_local, J_rest, PARENTS[:NUM_BODY_JOINTS])
-        tr = transl.to(J_p.dtype)[..., None, :]
+        tr = self._cast(transl)[..., None, :]
         pts = self._points(betas, R_local, A, ids) + tr
         joints = J_p + tr
         lead = torch.broadcast_shapes(joints.shape[:-2], pts.shape[:-2])
@@ -233,17 +259,46 @@ def _read_pkl(path: Path) -> dict[str, Any]:
         raise InputError(path, str(e)) from e
 
 
+# The arrays :func:`_parse` reads; every other key of a model file is never decoded.
+_MODEL_KEYS = ("v_template", "f", "faces", "J_regressor", "kintree_table", "weights", "shapedirs",
+               "posedirs", "landmarks", "landmark_names")
+
+
+class _Keys(dict):
+    """The model arrays read from a file, plus the names of all the file's keys (for messages)."""
+
+    file_keys: tuple[str, ...] = ()
+
+
 def _read_npz(path: Path) -> dict[str, Any]:
+    """Decode only :data:`_MODEL_KEYS` (``allow_pickle=False``): other keys, pickled or not, are
+    listed but never read. A needed key that cannot be decoded is an :class:`InputError`."""
+    out = _Keys()
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except Exception as e:  # noqa: BLE001
+        z = np.load(path, allow_pickle=False)
+    except Exception as e:  # noqa: BLE001 - not a zip, truncated, ...
         raise InputError(path, f"cannot read as an .npz body model: {e}") from e
+    if not hasattr(z, "files"):  # a bare .npy array
+        raise InputError(path, "cannot read as an .npz body model: holds one array, not named arrays")
+    with z:
+        out.file_keys = tuple(z.files)
+        for k in _MODEL_KEYS:
+            if k not in z.files:
+                continue
+            try:
+                out[k] = z[k]
+            except ValueError as e:  # object arrays need pickling
+                raise InputError(path, f"{k!r} cannot be read without pickling ({e}); "
+                                       "expected a numeric array") from e
+            except Exception as e:  # noqa: BLE001 - a damaged member
+                raise InputError(path, f"cannot read {k!r}: {e}") from e
+    return out
 
 
 def _arr(data: dict[str, Any], path: Path, key: str, ndim: int) -> np.ndarray:
     if key not in data:
-        raise InputError(path, f"missing key {key!r} (keys: {', '.join(sorted(data))})")
+        keys = getattr(data, "file_keys", None) or tuple(data)
+        raise InputError(path, f"missing key {key!r} (keys: {', '.join(sorted(keys))})")
     a = _to_numpy(data[key])
     try:
         a = np.asarray(a)
@@ -256,7 +311,8 @@ def _arr(data: dict[str, Any], path: Path, key: str, ndim: int) -> np.ndarray:
     return a
 
 
-def _parse(data: dict[str, Any], path: Path, num_betas: int) -> BodyModel:
+def _parse(data: dict[str, Any], path: Path, num_betas: int,
+           dtype: torch.dtype = torch.float32) -> BodyModel:
     """Validate a dict of SMPL-layout arrays and build the model."""
     v_template = _arr(data, path, "v_template", 2)
     V = v_template.shape[0]
@@ -321,7 +377,7 @@ def _parse(data: dict[str, Any], path: Path, num_betas: int) -> BodyModel:
         kind = "standin" if kind == "smpl" else kind
     else:
         landmarks = dict(SMPL_VERTEX_IDS) if V > max(SMPL_VERTEX_IDS.values()) else {}
-    return BodyModel(v_template, shapedirs, posedirs, J_reg24, w22, faces, kind, landmarks)
+    return BodyModel(v_template, shapedirs, posedirs, J_reg24, w22, faces, kind, landmarks, dtype=dtype)
 
 
 def _arr_str(data: dict[str, Any], path: Path, key: str) -> np.ndarray:
@@ -355,14 +411,17 @@ def _resolve(spec: str | Path, gender: str) -> Path:
     raise InputError(path, f"no {gender} body model in this directory (looked for {', '.join(names)})")
 
 
-def load_body_model(spec: str | Path = "standin", gender: str = "neutral", num_betas: int = 10) -> BodyModel:
+def load_body_model(spec: str | Path = "standin", gender: str = "neutral", num_betas: int = 10,
+                    dtype: torch.dtype = torch.float32) -> BodyModel:
     """Load a body model.
 
     ``spec``: ``"standin"`` (the shipped licence-free model; it has one body, so every gender
     gives the same model), a model file (``.pkl`` official SMPL, ``.npz`` SMPL / SMPL+H / stand-in)
     or a directory holding ``SMPL_{GENDER}.pkl|.npz``, ``smpl/SMPL_{GENDER}.*`` or
     ``smplh/{gender}/model.npz``. ``gender``: neutral | male | female. ``num_betas``: shape
-    components kept (zero-padded when the file has fewer). Raises :class:`InputError`.
+    components kept (zero-padded when the file has fewer). ``dtype``: floating dtype of the
+    buffers and outputs (the file's arrays are converted through float64, so ``torch.float64``
+    is float64 end to end). Raises :class:`InputError` for a bad file or spec.
     """
     g = str(gender).lower()
     if g not in GENDERS:
@@ -370,6 +429,8 @@ def load_body_model(spec: str | Path = "standin", gender: str = "neutral", num_b
                          f"unknown gender {gender!r}; expected one of {', '.join(GENDERS)}")
     if num_betas < 1:
         raise ValueError(f"num_betas must be >= 1 (got {num_betas})")
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise ValueError(f"dtype must be a floating-point torch dtype (e.g. torch.float64); got {dtype!r}")
     path = _resolve(spec, g)
     suffix = path.suffix.lower()
     if suffix == ".pkl":
@@ -378,4 +439,4 @@ def load_body_model(spec: str | Path = "standin", gender: str = "neutral", num_b
         data = _read_npz(path)
     else:
         raise InputError(path, "unknown body model file type; expected .pkl or .npz")
-    return _parse(data, path, num_betas)
+    return _parse(data, path, num_betas, dtype)

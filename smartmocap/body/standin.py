@@ -2,7 +2,7 @@
 
 The body is built in SMPL's body frame (Y up, facing +Z, the body's left on +X, T-pose) with
 the floor at ``y = FLOOR_Y`` for every shape. Proportions are Drillis & Contini fractions of the
-height ``H`` (see ``docs/DESIGN.md`` "Body model"), the pelvis sits ~0.545 H above the floor as in
+height ``H`` (see ``docs/FORMATS.md`` section 8), the pelvis sits ~0.545 H above the floor as in
 SMPL. The mesh is a set of closed components (torso, neck, head with nose, eyes and ears, and per
 side a leg, a foot, an arm ending in a hand, a thumb), one triangle mesh in all.
 
@@ -13,10 +13,22 @@ joints follow the shape space through the regressor. Skinning weights are per ri
 segment belongs to its proximal joint and blends smoothly (smoothstep) into the next joint over
 a window about its local radius.
 
-Shape space: 10 anthropometric factors (:data:`FACTORS`); component ``k`` is the numerical
-derivative of the generated vertices with respect to factor ``k`` times that factor's standard
-deviation, Gram-Schmidt orthogonalized in factor order (component 0 is pure height), so
-``betas = +-2`` stays within about two standard deviations of each factor.
+Shape space, built as SMPL's is (a PCA of bodies about the template): the body distribution is
+the 10 anthropometric factors of :data:`FACTORS` drawn independently, each Gaussian with the
+stated mean and standard deviation. Bodies are generated from the factors (nearly linearly: the
+part of sampled bodies' offsets outside the linearized span is ~1e-5 of their variance), so the
+distribution of vertex offsets from the template is the Gaussian ``N(0, D D^T)`` where
+``D (3V, 10)`` holds the derivatives of the vertices with respect to each factor's z-score
+(central differences). Its PCA is exact and needs no Monte Carlo: with the SVD
+``D = U S W^T``, component ``k`` is ``U[:, k] S[k]`` (an eigenvector of the offset covariance
+scaled by the square root of its eigenvalue ``S[k]^2``), ordered by variance. Hence the
+components are orthogonal in vertex space with decreasing norms, betas ~ N(0, I) reproduce the
+factor distribution exactly (to first order), and one unit of ``beta_k`` moves the factor z-scores
+by ``W[:, k]`` (stored as ``component_factors[k]``; signs chosen so that each component's
+largest loading is positive). A consequence worth knowing: no single beta moves any linear
+measurement of the body by more than one standard deviation of that measurement. The template
+(betas = 0) is the mean-factor body, and ``J_regressor`` still averages each joint's ring, so
+regressed joints are the designed joints of the corresponding (linearized) factor values.
 """
 
 from __future__ import annotations
@@ -31,8 +43,12 @@ from smartmocap.body.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PAREN
 FLOOR_Y = -1.15
 """Height of the floor (sole of the feet) in the body frame, for every shape."""
 
-# (name, mean, standard deviation); "height" in metres, "belly" in metres of extra abdomen depth,
-# the rest are multipliers of the corresponding measure.
+# (name, mean, standard deviation) of the body distribution the shape space is the PCA of: the
+# factors are independent Gaussians. "height" is the body scale H in metres (every length is a
+# fraction of it; sd 7 cm, about an adult population's), "belly" is metres of extra abdomen depth,
+# the rest are multipliers of the corresponding proportion of H (so they vary independently of
+# height): girth 10 %, shoulder and hip width 6 %, arm, leg and torso length 4 %, head size 5 %,
+# foot length 6 %. Leg and torso length add to the stature on top of H.
 FACTORS: tuple[tuple[str, float, float], ...] = (
     ("height", 1.70, 0.07),
     ("girth", 1.0, 0.10),
@@ -50,6 +66,23 @@ LANDMARK_NAMES: tuple[str, ...] = (
     "nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_big_toe", "left_small_toe",
     "left_heel", "right_big_toe", "right_small_toe", "right_heel",
 )
+
+
+@dataclass
+class StandinConfig:
+    """Settings of the stand-in generator (:func:`generate_standin`). The body itself is fixed:
+    its proportions by the design and its shape distribution by :data:`FACTORS`."""
+
+    step: float = 0.01
+    """Central-difference step, in standard deviations of each factor, of the derivatives of the
+    vertices that the shape space is the PCA of (``factor_jacobian``); the shipped model uses 0.01."""
+
+    def validate(self) -> None:
+        """:class:`~smartmocap.errors.InputError` naming the field when a setting is out of range."""
+        from smartmocap.errors import InputError
+
+        if not 0 < self.step <= 1:
+            raise InputError(None, f"step must be in (0, 1] standard deviations (got {self.step})")
 
 
 def mean_factors() -> np.ndarray:
@@ -488,32 +521,52 @@ def build_mesh(factors: np.ndarray | None = None) -> StandinMesh:
                        {k: landmarks[k] for k in LANDMARK_NAMES}, sizes)
 
 
-def generate_standin(step: float = 0.01) -> dict[str, np.ndarray]:
-    """The stand-in model in SMPL ``.npz`` layout plus landmarks. Deterministic.
+def factor_jacobian(step: float = 0.01) -> np.ndarray:
+    """Derivatives of the generated vertices with respect to the factors' z-scores at the mean.
 
-    Keys: ``v_template (V,3)``, ``shapedirs (V,3,10)``, ``posedirs (V,3,207)`` (zeros),
-    ``J_regressor (24,V)``, ``weights (V,24)``, ``f (F,3)``, ``kintree_table (2,24)``,
-    ``landmarks (11,)`` vertex ids with ``landmark_names (11,)``, ``J_rest (24,3)`` the designed
-    rest joints, ``factor_names``/``factor_mean``/``factor_std`` documenting the shape space.
-    ``step``: central-difference step in standard deviations.
+    ``-> D (V, 3, 10)``: ``D[..., k] = d vertices / d z_k`` with ``factor_k = mean_k + std_k z_k``,
+    by central differences of ``step`` standard deviations.
     """
     f0 = mean_factors()
-    mesh = build_mesh(f0)
-    V = len(mesh.vertices)
     dirs = []
     for k, (_, _, std) in enumerate(FACTORS):
         h = np.zeros(NUM_FACTORS)
         h[k] = step * std
-        d = (build_mesh(f0 + h).vertices - build_mesh(f0 - h).vertices) / (2.0 * step)
-        dirs.append(d.reshape(-1))
-    # Gram-Schmidt in factor order (no renormalization: residuals keep their natural size).
-    ortho: list[np.ndarray] = []
-    for d in dirs:
-        r = d.copy()
-        for q in ortho:
-            r = r - (r @ q) / (q @ q) * q
-        ortho.append(r)
-    shapedirs = np.stack(ortho, -1).reshape(V, 3, NUM_FACTORS)
+        dirs.append((build_mesh(f0 + h).vertices - build_mesh(f0 - h).vertices) / (2.0 * step))
+    return np.stack(dirs, -1)
+
+
+def shape_pca(D: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact PCA of the vertex offsets ``D z``, ``z ~ N(0, I)`` (the linearized body distribution).
+
+    ``D (V, 3, F)`` -> ``shapedirs (V, 3, F)`` (component k = eigenvector of the offset covariance
+    times the square root of its eigenvalue, decreasing), ``variances (F,)`` (the eigenvalues, m^2
+    summed over vertices), ``component_factors (F, F)`` (row k: factor z-scores of one unit of
+    component k; orthogonal, so ``z = component_factors.T @ betas``). Each row's largest-magnitude
+    entry is positive.
+    """
+    V = D.shape[0]
+    U, S, Wt = np.linalg.svd(D.reshape(3 * V, -1), full_matrices=False)
+    sign = np.sign(Wt[np.arange(len(S)), np.argmax(np.abs(Wt), axis=1)])
+    U, Wt = U * sign, Wt * sign[:, None]
+    return (U * S).reshape(V, 3, -1), S ** 2, Wt
+
+
+def generate_standin(step: float = 0.01) -> dict[str, np.ndarray]:
+    """The stand-in model in SMPL ``.npz`` layout plus landmarks. Deterministic.
+
+    Keys: ``v_template (V,3)`` (the mean-factor body), ``shapedirs (V,3,10)`` (the PCA
+    components, module docstring), ``posedirs (V,3,207)`` (zeros), ``J_regressor (24,V)``,
+    ``weights (V,24)``, ``f (F,3)``, ``kintree_table (2,24)``, ``landmarks (11,)`` vertex ids with
+    ``landmark_names (11,)``, ``J_rest (24,3)`` the designed rest joints;
+    ``factor_names``/``factor_mean``/``factor_std`` the body distribution and
+    ``component_factors (10,10)`` (row k: factor z-scores moved by ``beta_k = 1``) documenting the
+    shape space. ``step``: central-difference step in standard deviations.
+    """
+    f0 = mean_factors()
+    mesh = build_mesh(f0)
+    V = len(mesh.vertices)
+    shapedirs, _, loadings = shape_pca(factor_jacobian(step))
     kintree = np.stack([np.array(PARENTS, dtype=np.int64), np.arange(NUM_JOINTS, dtype=np.int64)])
     return {
         "v_template": mesh.vertices.astype(np.float32),
@@ -529,6 +582,7 @@ def generate_standin(step: float = 0.01) -> dict[str, np.ndarray]:
         "factor_names": np.array([n for n, _, _ in FACTORS]),
         "factor_mean": np.array([m for _, m, _ in FACTORS], dtype=np.float32),
         "factor_std": np.array([s for _, _, s in FACTORS], dtype=np.float32),
+        "component_factors": loadings.astype(np.float32),
     }
 
 

@@ -1,30 +1,49 @@
 """Body model tools.
 
   smartmocap body-model generate --out standin_neutral.npz   regenerate the stand-in
+                                                             (--config, --set, --help-config)
   smartmocap body-model render --out body.png [--betas B0 B1 ...] [--pose tpose|apose|walk]
-  smartmocap body-model info [--model standin|PATH]          vertex/joint counts, rest joints
+  smartmocap body-model info [--model standin|PATH]          vertex/joint counts, rest joints,
+                                                             the stand-in's shape components
 
 Each command that writes a file also writes its resolved config as ``<out stem>.yaml`` beside
-it, and refuses to overwrite existing outputs without ``--overwrite``.
+it, and refuses to overwrite existing outputs without ``--overwrite``. ``generate``'s is a
+GenerateConfig, which ``--config`` reads back (the stand-in's facts under ``_standin``).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+from dataclasses import dataclass
 from pathlib import Path
+
+from smartmocap.body.standin import StandinConfig
 
 HELP = "generate, render or describe the body model (stand-in or SMPL)"
 POSES = ("tpose", "apose", "walk")
 
 
+@dataclass(kw_only=True)
+class GenerateConfig(StandinConfig):
+    """``body-model generate``: where to write the stand-in, plus the generator's
+    :class:`~smartmocap.body.standin.StandinConfig` settings."""
+
+    out: str
+    """Output ``.npz`` path; the resolved config goes beside it as ``<out stem>.yaml``."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="<action>", required=True)
+    from smartmocap import config
+
     g = sub.add_parser("generate", help="regenerate the stand-in body model (.npz)")
-    g.add_argument("--out", required=True, type=Path, help="output .npz path")
+    config.add_arguments(g, GenerateConfig, config_help="YAML config (GenerateConfig keys; e.g. the <out stem>.yaml "
+                                                        "of an earlier generate)")
+    config.add_field_argument(g, GenerateConfig, "out", "--out", help="output .npz path")
     g.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     for name, h in (("render", "render front and side views to an image"),
-                    ("info", "print vertex/joint counts and rest joints")):
+                    ("info", "print vertex/joint counts, rest joints and the shape space")):
         q = sub.add_parser(name, help=h)
         q.add_argument("--model", default="standin", help="'standin' or a SMPL/SMPL+H file or folder")
         q.add_argument("--gender", default="neutral", help="neutral | male | female")
@@ -145,21 +164,26 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "generate":
         from tqdm import tqdm
 
+        from smartmocap import config
         from smartmocap.body import standin
 
-        cfg_path = _check_out(args.out, args.overwrite)
-        if args.out.suffix != ".npz":
-            raise InputError(args.out, "the stand-in is written as .npz")
+        cfg = config.resolve(args)  # GenerateConfig: --config < --out < --set
+        cfg.validate()
+        out = Path(cfg.out)
+        if out.suffix != ".npz":
+            raise InputError(out, "the stand-in is written as .npz")
+        cfg_path = _check_out(out, args.overwrite)
         with tqdm(total=2, desc="stand-in", leave=False) as bar:
-            arrays = standin.generate_standin()
+            arrays = standin.generate_standin(step=cfg.step)
             bar.update()
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            standin.write_standin(args.out, arrays)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            standin.write_standin(out, arrays)
             bar.update()
-        _write_config(cfg_path, {"command": "body-model generate", "out": str(args.out),
-                                 "factors": [{"name": n, "mean": m, "std": s} for n, m, s in standin.FACTORS],
-                                 "floor_y": standin.FLOOR_Y})
-        print(f"wrote {args.out} ({len(arrays['v_template'])} vertices, {len(arrays['f'])} faces)")
+        facts = {"shape_space": "PCA of independent Gaussian factors (linearized, exact)",
+                 "factors": [{"name": n, "mean": m, "std": s} for n, m, s in standin.FACTORS],
+                 "floor_y": standin.FLOOR_Y}
+        config.dump(cfg, cfg_path, extra={"_command": "body-model generate", "_standin": facts})
+        print(f"wrote {out} ({len(arrays['v_template'])} vertices, {len(arrays['f'])} faces)")
         return 0
 
     import torch
@@ -197,4 +221,35 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {name:<15s} {p[0]:+.4f} {p[1]:+.4f} {p[2]:+.4f}")
     if model.landmarks:
         print("landmarks: " + ", ".join(f"{k}={i}" for k, i in model.landmarks.items()))
+    for line in shape_space_lines(args.model):
+        print(line)
     return 0
+
+
+def shape_space_lines(spec: str | Path) -> list[str]:
+    """Description of a stand-in file's shape space (empty for files without one, e.g. SMPL)."""
+    import zipfile
+
+    import numpy as np
+
+    from smartmocap.body.model import STANDIN_PATH
+
+    path = STANDIN_PATH if str(spec) == "standin" else Path(spec)
+    if path.suffix != ".npz" or not path.is_file():
+        return []
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not {"component_factors", "factor_names", "factor_mean", "factor_std"} <= set(z.files):
+                return []
+            W, names = z["component_factors"], z["factor_names"].astype(str)
+            mean, std = z["factor_mean"], z["factor_std"]
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return []
+    lines = ["shape space: PCA of bodies whose factors are independent Gaussians "
+             "(mean, sd): " + ", ".join(f"{n} ({m:g}, {s:g})" for n, m, s in zip(names, mean, std)),
+             ("  betas ~ N(0, I) reproduce that distribution; beta_k = +1 moves the factors by "
+              "(in their sd, loadings >= 0.2 shown):")]
+    for k, row in enumerate(W):
+        big = [i for i in np.argsort(-np.abs(row)) if abs(row[i]) >= 0.2]
+        lines.append(f"  beta_{k}: " + " ".join(f"{row[i]:+.2f} {names[i]}" for i in big))
+    return lines

@@ -4,146 +4,151 @@ Every BVH (a file, or all *.bvh under a folder) is fitted with the body model: s
 bone lengths, then per-frame joint rotations and root translation from the BVH joint positions
 (joint mapping from a preset or a YAML file, see smartmocap/data/presets/). Writes per clip
 <out>/<name>.npz (poses (N,72), trans, betas, gender, mocap_framerate, retarget_residual_cm,
-body_model), plus import_report.csv (per-clip residuals) and config.yaml (resolved settings).
+body_model, contacts) as soon as it is fitted, plus import_report.csv (per clip: residual and
+bone-direction error, overall and per bone chain: spine, legs, arms) and config.yaml (the
+resolved settings, which --config reads back). An interrupted import continues with --resume
+(finished clips are kept; the settings must be those in config.yaml).
 
-In folder mode a bad or too-short clip is skipped with a warning; for a single file it is an error.
+Settings: a YAML --config, the flags below, then --set KEY=VALUE for any config key, dotted for
+nested ones (--help-config lists them all, e.g. retarget.pose_iters, retarget.floor.rest_speed).
+
+In folder mode a bad or too-short clip is skipped with a warning; for a single file it is an
+error. The work is smartmocap.data.bvh_import.import_bvh.
+
+Examples:
+  smartmocap import-bvh mocap/bvh --preset bandai --out data/bandai_processed --workers 4
+  smartmocap import-bvh mocap/bvh --out data/quick --set retarget.pose_iters=100
+  smartmocap import-bvh --config data/bandai_processed/config.yaml --resume
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
-from dataclasses import asdict
-from pathlib import Path
 
 HELP = "retarget BVH files onto the body model (AMASS-layout .npz clips)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("input", type=Path, help="a .bvh file or a folder searched for *.bvh")
+    from smartmocap import config
+    from smartmocap.data.bvh_import import BvhImportJob
+    from smartmocap.data.retarget import PRESETS
+
+    p.add_argument("input", type=str, nargs="?", default=None,
+                   help="a .bvh file or a folder searched for *.bvh (default: the --config's) [config key input]")
+    config.add_arguments(p, BvhImportJob, config_help="YAML config (BvhImportJob keys; e.g. an import's config.yaml)")
+    field = config.add_field_argument
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--preset", default=None, help="joint mapping preset: bandai | cmu (default bandai)")
-    g.add_argument("--mapping", type=Path, default=None, help="joint mapping YAML (see the presets)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--body-model", default="standin", help="'standin' (default) or a SMPL/SMPL+H model path")
-    p.add_argument("--fps", type=float, default=30.0, help="output frame rate (default 30)")
-    p.add_argument("--min-frames", type=int, default=25,
-                   help="clips shorter than this (after resampling) are skipped (default 25, one window)")
-    p.add_argument("--pose-iters", type=int, default=None, help="pose-fit iterations (default 250)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    field(g, BvhImportJob, "mapping", "--preset", dest="config_field:mapping(preset)", choices=PRESETS, metavar="NAME",
+          help=f"joint mapping preset: {', '.join(PRESETS)}")
+    field(g, BvhImportJob, "mapping", "--mapping", metavar="YAML", help="joint mapping YAML (see the presets)",
+          show_default=False)
+    field(p, BvhImportJob, "out", "--out", help="output folder")
+    field(p, BvhImportJob, "body_model", "--body-model", help="'standin' or a SMPL/SMPL+H model file or folder")
+    field(p, BvhImportJob, "retarget.fps", "--fps", help="output frame rate")
+    field(p, BvhImportJob, "min_frames", "--min-frames",
+          help="clips with fewer frames (after resampling) are skipped; 25 is one prior window")
+    field(p, BvhImportJob, "retarget.pose_iters", "--pose-iters", help="pose-fit iterations")
+    field(p, BvhImportJob, "workers", "--workers",
+          help="clips fitted in parallel, one process with one torch thread each")
+    field(p, BvhImportJob, "threads", "--threads", help="torch CPU threads with one worker (default: torch's)",
+          show_default=False)
+    w = p.add_mutually_exclusive_group()
+    w.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    w.add_argument("--resume", action="store_true",
+                   help="keep the clips already written in --out (same settings as its config.yaml) and fit the rest")
 
 
-def _find(input_path: Path) -> tuple[list[Path], bool]:
+# shortcut flags of config keys, named beside the key in the messages of bad values
+FLAGS = {"retarget.fps": "--fps", "min_frames": "--min-frames", "retarget.pose_iters": "--pose-iters",
+         "workers": "--workers", "threads": "--threads", "out": "--out", "body_model": "--body-model"}
+
+
+def _validated(cfg):
+    """``cfg.validate()``, the message naming the flag beside the config key."""
     from smartmocap.errors import InputError
 
-    if input_path.is_file():
-        return [input_path], False
-    if input_path.is_dir():
-        files = sorted(input_path.rglob("*.bvh")) + sorted(input_path.rglob("*.BVH"))
-        if not files:
-            raise InputError(input_path, "no .bvh files in this folder")
-        return sorted(set(files)), True
-    raise InputError(input_path, "no such file or folder")
+    try:
+        cfg.validate()
+    except InputError as e:
+        key = e.problem.split(" ", 1)[0]
+        if key in FLAGS:
+            raise InputError(e.path, f"{key} ({FLAGS[key]}){e.problem[len(key):]}") from None
+        raise
+    return cfg
 
 
-def _write_report(path: Path, rows: list[dict]) -> None:
-    cols = ["clip", "status", "frames", "residual_cm_mean", "residual_cm_max", "direction_deg_mean"]
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
-        w.writeheader()
-        w.writerows(rows)
+def config_from_args(args: argparse.Namespace):
+    """The validated settings of a parsed command line, before any work.
+
+    For this command's parser (``--config``, shortcut flags, ``--set``): the
+    :class:`~smartmocap.data.bvh_import.BvhImportJob`. For a parser with only the plain flags
+    ``--fps --min-frames --pose-iters --workers --threads`` (scripts/import_bandai.py): the
+    :class:`~smartmocap.data.bvh_import.BvhImportConfig` they give (the rest are the defaults).
+    """
+    from smartmocap import config
+    from smartmocap.data.bvh_import import BvhImportConfig
+    from smartmocap.errors import InputError
+
+    if not hasattr(args, "config_sets"):
+        return _validated(config.load(BvhImportConfig, overrides={
+            "retarget.fps": args.fps, "min_frames": args.min_frames, "retarget.pose_iters": args.pose_iters,
+            "workers": args.workers, "threads": args.threads}))
+    try:
+        cfg = config.resolve(args, implied={"input": args.input})
+    except InputError as e:
+        if e.path is None and e.problem.startswith("missing required config key 'input'"):
+            raise InputError(None, "give the BVH file or folder to import "
+                                   "(or --config an import's config.yaml)") from None
+        raise
+    return _validated(cfg)
+
+
+def run_import(input_path, out, mapping, args: argparse.Namespace, cfg=None):
+    """:func:`~smartmocap.data.bvh_import.import_bvh` with the CLI's options, progress and messages.
+
+    ``cfg``: the settings (default :func:`config_from_args`); the body model is ``cfg.body_model``
+    for a :class:`~smartmocap.data.bvh_import.BvhImportJob`, else ``args.body_model``.
+    Returns the :class:`~smartmocap.data.bvh_import.ImportSummary`."""
+    from smartmocap.data.bvh_import import BvhImportJob, OutputsExist, SettingsDiffer, import_bvh
+    from smartmocap.errors import InputError
+
+    cfg = config_from_args(args) if cfg is None else cfg
+    body_model = cfg.body_model if isinstance(cfg, BvhImportJob) else args.body_model
+    try:
+        return import_bvh(input_path, out, mapping, body_model, cfg,
+                          overwrite=args.overwrite, resume=args.resume, progress=True,
+                          log=lambda msg: print(msg, file=sys.stderr))
+    except OutputsExist as e:
+        raise InputError(e.path, f"{len(e.existing)} output file(s) exist (e.g. {e.existing[0].name}); pass "
+                                 "--overwrite to replace them, or --resume to keep the finished clips "
+                                 "and fit the rest") from None
+    except SettingsDiffer as e:
+        raise InputError(e.path, f"--resume, but these settings differ from the earlier import's: "
+                                 f"{'; '.join(e.differences)}; resume with the same settings (--config "
+                                 f"{e.path}), or pass --overwrite") from None
+
+
+def summary_line(s) -> str:
+    """The closing line of an import."""
+    from smartmocap.data.retarget import CHAINS
+
+    parts = [f"imported {s.fitted} clip(s)"]
+    if s.resumed:
+        parts.append(f"kept {s.resumed} from before")
+    parts.append(f"skipped {s.skipped}")
+    if s.failed:
+        parts.append(f"failed {s.failed}")
+    line = ", ".join(parts)
+    if s.fitted:
+        chains = ", ".join(f"{c} {s.direction_deg_mean[c]:.1f}" for c in CHAINS if c in s.direction_deg_mean)
+        line += (f"; mean residual {s.residual_cm_mean:.2f} cm over {s.frames} frames, bone directions "
+                 f"{s.direction_deg_mean['all']:.2f} deg ({chains})")
+    return f"{line} -> {s.out}"
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-    import torch
-    import yaml
-    from tqdm import tqdm
-
-    from smartmocap.body.model import load_body_model
-    from smartmocap.data.amass import write_clip
-    from smartmocap.data.bvh import read_bvh
-    from smartmocap.data.retarget import RetargetConfig, load_mapping, mapping_to_dict, retarget
-    from smartmocap.errors import InputError
-
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    if args.fps <= 0:
-        raise InputError(None, f"--fps must be positive (got {args.fps})")
-    mapping = load_mapping(args.mapping if args.mapping is not None else (args.preset or "bandai"))
-    files, batch = _find(args.input)
-    body_model = load_body_model(args.body_model)
-    cfg = RetargetConfig(fps=args.fps)
-    if args.pose_iters is not None:
-        cfg.pose_iters = args.pose_iters
-
-    out: Path = args.out
-    targets = {f: out / (f.stem + ".npz") for f in files}
-    stems = [f.stem for f in files]
-    dup = sorted({s for s in stems if stems.count(s) > 1})
-    if dup:
-        raise InputError(args.input, f"several BVH files share the name(s) {', '.join(dup[:5])}")
-    existing = [p for p in list(targets.values()) + [out / "import_report.csv", out / "config.yaml"] if p.exists()]
-    if existing and not args.overwrite:
-        raise InputError(out, f"{len(existing)} output file(s) exist (e.g. {existing[0].name}); "
-                              "pass --overwrite to replace them")
-
-    # Validate every file before any fitting.
-    clips, skipped = [], []
-    for f in files:
-        try:
-            bvh = read_bvh(f)
-            mapping.check(bvh, f)
-            n_out = int(np.floor((bvh.num_frames - 1) * cfg.fps / bvh.fps + 1e-6)) + 1
-            if n_out < args.min_frames:
-                raise InputError(f, f"clip has {n_out} frames at {cfg.fps:g} fps, fewer than "
-                                    f"--min-frames {args.min_frames}")
-        except InputError as e:
-            if not batch:
-                raise
-            print(f"warning: skipping {e}", file=sys.stderr)
-            skipped.append((f, e.problem))
-            continue
-        clips.append((f, bvh))
-    if not clips:
-        raise InputError(args.input, "no usable BVH clip (all were skipped)")
-
-    out.mkdir(parents=True, exist_ok=True)
-    resolved = {
-        "command": "import-bvh", "input": str(args.input), "out": str(out),
-        "body_model": args.body_model, "min_frames": args.min_frames,
-        "mapping": mapping_to_dict(mapping), "mapping_source": mapping.source,
-        "retarget": asdict(cfg),
-    }
-    (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-
-    rows = [{"clip": f.name, "status": f"skipped: {why}", "frames": "", "residual_cm_mean": "",
-             "residual_cm_max": "", "direction_deg_mean": ""} for f, why in skipped]
-    all_res = []
-    bar = tqdm(clips, desc="import-bvh", unit="clip", file=sys.stderr)
-    for f, bvh in bar:
-        try:
-            res = retarget(bvh, mapping, body_model, cfg, f)
-        except InputError as e:
-            if not batch:
-                raise
-            print(f"warning: skipping {e}", file=sys.stderr)
-            rows.append({"clip": f.name, "status": f"failed: {e.problem}", "frames": "",
-                         "residual_cm_mean": "", "residual_cm_max": "", "direction_deg_mean": ""})
-            continue
-        write_clip(targets[f], res.clip)
-        r = res.residual_cm
-        all_res.append(r)
-        rows.append({"clip": f.name, "status": "ok", "frames": len(r), "residual_cm_mean": f"{r.mean():.3f}",
-                     "residual_cm_max": f"{r.max():.3f}", "direction_deg_mean": f"{res.direction_deg.mean():.3f}"})
-        tqdm.write(f"{f.name}: {len(r)} frames, residual {r.mean():.2f} cm (max {r.max():.2f}), "
-                   f"bone directions {res.direction_deg.mean():.2f} deg", file=sys.stderr)
-        _write_report(out / "import_report.csv", rows)
-    _write_report(out / "import_report.csv", rows)
-    if all_res:
-        cat = np.concatenate(all_res)
-        print(f"imported {len(all_res)} clip(s), skipped {len(files) - len(all_res)}; "
-              f"mean residual {cat.mean():.2f} cm over {len(cat)} frames -> {out}")
-    return 0 if all_res else 2
+    cfg = config_from_args(args)  # BvhImportJob: --config < input, flags < --set
+    s = run_import(cfg.input, cfg.out, cfg.mapping, args, cfg)
+    print(summary_line(s))
+    return 0 if s.ok else 2

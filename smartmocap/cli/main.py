@@ -2,7 +2,9 @@
 
 Each sub-command lives in its own module under ``smartmocap.cli`` and exposes ``HELP`` (one
 line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules import heavy dependencies
-inside ``run`` so that ``--help`` stays fast.
+inside ``add_arguments`` / ``run``, and only the command being run gets its arguments added
+(``add_arguments`` may import the library to take choices and defaults from it), so that
+``smartmocap --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ def _available() -> list[tuple[str, object]]:
     return out
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv``, only the command named in it gets its arguments (all when None)."""
+    wanted = None if argv is None else next((a for a in argv if not a.startswith("-")), "")
     parser = argparse.ArgumentParser(
         prog="smartmocap",
         description="Human and camera motion from 2D keypoints of uncalibrated cameras.",
@@ -46,13 +50,15 @@ def build_parser() -> argparse.ArgumentParser:
     for name, mod in _available():
         p = sub.add_parser(name, help=mod.HELP, description=(mod.__doc__ or mod.HELP).strip(),
                            formatter_class=argparse.RawDescriptionHelpFormatter)
-        mod.add_arguments(p)
+        if wanted is None or name == wanted:
+            mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()

@@ -2,7 +2,9 @@
 
 Writes a sequence folder in the input contract (cameras.yaml, keypoints/<cam>/*.json, optional
 images/<cam>/*.png) plus gt.npz (the truth, result.npz schema, in the ground frame of the
-subject's first frame) and synth_config.yaml (the resolved settings) into --out.
+subject's first frame) and synth_config.yaml (the resolved settings, which --config reads back)
+into --out. Settings: a YAML --config, the flags below, then --set KEY=VALUE for any config key
+(--help-config lists them all).
 
 Motion: the built-in procedural walk (a few seconds of walking and turning), or any AMASS-layout
 .npz (poses, trans, betas, mocap_framerate) given with --motion, resampled to --fps.
@@ -15,8 +17,9 @@ Detections: Gaussian pixel noise of std --noise-px / confidence, dropped keypoin
 outliers 50-200 px off (--outliers), keypoints behind the camera or off the image removed,
 optionally a second person (--distractor). The same command gives byte-identical files.
 
-Example:
+Examples:
   smartmocap synth --rig phones --out scenes/phones && smartmocap inspect scenes/phones
+  smartmocap synth --config scenes/phones/synth_config.yaml --set noise_px=5 --out scenes/phones_noisy
 """
 
 from __future__ import annotations
@@ -25,41 +28,38 @@ import argparse
 
 HELP = "render a synthetic multi-camera scene (keypoints + ground truth) from a motion"
 
-_RIGS = ("static-ring", "rich", "phones", "drones", "mono-static", "mono-moving")
-_FORMATS = ("BODY_25", "BODY_25B", "COCO_17", "COCO_18", "HALPE_26")
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, help="output folder (the sequence root)")
-    p.add_argument("--rig", default="phones", help=f"camera rig: {', '.join(_RIGS)} (default: phones)")
-    p.add_argument("--motion", default=None, help="AMASS-layout .npz motion (default: the built-in walk)")
-    p.add_argument("--format", dest="keypoint_format", default="BODY_25",
-                   help=f"keypoint format: {', '.join(_FORMATS)} (default: BODY_25)")
-    p.add_argument("--frames", type=int, default=150, help="number of frames (default: 150)")
-    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default: 30)")
-    p.add_argument("--noise-px", type=float, default=2.0,
-                   help="pixel noise std of a confidence-1 keypoint, scaled by 1/confidence (default: 2)")
-    p.add_argument("--drop", type=float, default=0.02, help="probability a visible keypoint is dropped (default: 0.02)")
-    p.add_argument("--outliers", type=float, default=0.01,
-                   help="probability a kept keypoint is an outlier 50-200 px off (default: 0.01)")
-    p.add_argument("--distractor", action="store_true", help="add a second person walking elsewhere in the scene")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--images", action="store_true", help="also render simple images of the body per camera")
-    p.add_argument("--cameras", dest="num_cameras", type=int, default=4,
-                   help="number of cameras of the static-ring rig (default: 4)")
-    p.add_argument("--body-model", default="standin", help="body model: standin or a model file/folder (default: standin)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing scene in --out")
+    from smartmocap import config
+    from smartmocap.io.formats import FORMATS
+    from smartmocap.synth.rigs import RIGS
+    from smartmocap.synth.scene import SynthConfig
+
+    config.add_arguments(p, SynthConfig, config_help="YAML config (SynthConfig keys; e.g. a scene's synth_config.yaml)")
+    field = config.add_field_argument
+    field(p, SynthConfig, "out", "--out", help="output folder (the sequence root)")
+    field(p, SynthConfig, "rig", "--rig", help=f"camera rig: {', '.join(RIGS)}")
+    field(p, SynthConfig, "motion", "--motion", help="AMASS-layout .npz motion (default: the built-in walk)",
+          show_default=False)
+    field(p, SynthConfig, "keypoint_format", "--format", help=f"keypoint format: {', '.join(FORMATS)}")
+    field(p, SynthConfig, "frames", "--frames", help="number of frames")
+    field(p, SynthConfig, "fps", "--fps", help="frame rate")
+    field(p, SynthConfig, "noise_px", "--noise-px")
+    field(p, SynthConfig, "drop", "--drop")
+    field(p, SynthConfig, "outliers", "--outliers")
+    field(p, SynthConfig, "distractor", "--distractor", const=True)
+    field(p, SynthConfig, "seed", "--seed", help="random seed")
+    field(p, SynthConfig, "images", "--images", const=True)
+    field(p, SynthConfig, "num_cameras", "--cameras", help="number of cameras of the static-ring rig")
+    field(p, SynthConfig, "body_model", "--body-model", help="body model: standin or a model file/folder")
+    field(p, SynthConfig, "overwrite", "--overwrite", const=True, help="replace an existing scene in --out")
 
 
 def run(args: argparse.Namespace) -> int:
-    from smartmocap.synth.scene import SynthConfig, make_scene
+    from smartmocap import config
+    from smartmocap.synth.scene import make_scene
 
-    cfg = SynthConfig(
-        out=args.out, rig=args.rig, motion=args.motion, keypoint_format=args.keypoint_format,
-        frames=args.frames, fps=args.fps, noise_px=args.noise_px, drop=args.drop, outliers=args.outliers,
-        distractor=args.distractor, seed=args.seed, images=args.images, num_cameras=args.num_cameras,
-        body_model=args.body_model, overwrite=args.overwrite,
-    )
+    cfg = config.resolve(args)  # SynthConfig: --config < flags < --set
     summary = make_scene(cfg, progress=True)
     if cfg.motion is not None and summary.num_frames < cfg.frames:
         print(f"note: the motion has only {summary.num_frames} frames at {cfg.fps:g} fps; using all of them")

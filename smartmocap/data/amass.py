@@ -4,25 +4,34 @@ AMASS layout (``.npz``): ``poses`` (N, 156) SMPL+H or (N, 72) SMPL axis-angle (a
 body only, (N, 165) SMPL-X; only the first 66 values, root + 21 body joints, are kept), ``trans`` (N, 3),
 ``betas`` (>= 10,), ``gender`` (str), ``mocap_framerate`` (scalar); Z-up world. Processed clips
 keep that layout with ``poses`` (N, 72) (body joints; the two hand joints zero), ``betas`` (10,),
-``mocap_framerate`` = 30 and the floor at z = 0.
+``mocap_framerate`` = 30 and the floor at z = 0, plus ``contacts`` (N, 4) bool: foot contact
+labels of :data:`CONTACT_JOINTS` (left ankle, left toe, right ankle, right toe) per frame.
+Clips written before contacts existed have no ``contacts`` key and still load.
 
-Preprocessing (the one HuMoR describes and SmartMocap follows), :func:`preprocess_clip`:
+Preprocessing (HuMoR's ``process_amass_data.py`` / ``cleanup_amass_data.py``, which SmartMocap
+follows), :func:`preprocess_clip`:
 
-1. resample to 30 fps: rotations by quaternion slerp, translation linearly (duration kept);
-2. drop the first and last 10 % of the frames, then drop clips shorter than 1 s;
-3. floor: the lower toe joint's height in "resting" frames (its speed below ``rest_speed``); the
-   floor is a low percentile of them, minus the toe joint's rest height above the mesh sole, so that the
-   resting mesh touches z = 0;
-4. raised terrain: a clip whose resting lower toe is more than ``terrain_height`` above that floor
-   in more than ``terrain_fraction`` of the resting frames (stairs, platforms) is rejected;
-5. name filters: clips whose path (relative to the AMASS root, lower case) contains any of
-   ``exclude`` are skipped (default: HuMoR's treadmill and skating subsets).
+0. discard list (:data:`DEFAULT_EXCLUDE`, HuMoR's): BioMotionLab_NTroje (and its later AMASS name
+   BMLrub) takes whose file name's second ``_``-separated word is ``treadmill`` or ``normal``
+   (treadmill walking and jogging; ``abnormal`` and ``normal`` as a later word are kept), and
+   ``MPI_HDM05/dg/HDM_dg_07-01*`` (inline skating); see :func:`excluded`;
+1. frame-rate fixes (:data:`DEFAULT_FPS_FIXES`, HuMoR's): files whose path contains
+   ``BMLhandball`` are 240 fps, and those whose path contains ``20160930_50032`` or
+   ``20161014_50033`` are 59 fps, whatever ``mocap_framerate`` says;
+2. resample to 30 fps: rotations by quaternion slerp, translation linearly (duration kept; HuMoR
+   picks the nearest source frames instead);
+3. drop the first and last 10 % of the frames, then drop clips shorter than 1 s;
+4. floor by static-toe clustering (:func:`estimate_floor`); a clip standing on raised terrain
+   (stairs, platforms) is rejected;
+5. foot contacts (:func:`foot_contacts`): slow and near the floor.
 """
 
 from __future__ import annotations
 
 import fnmatch
 import math
+import os
+import re
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,12 +48,21 @@ from smartmocap.geometry import rotations as rot
 TARGET_FPS = 30.0
 TOE_JOINTS = (JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"])
 
-# HuMoR's excluded subsets as glob patterns on the lower-case path relative to the AMASS root:
-# treadmill takes (any "treadmill" file, and BioMotionLab_NTroje / BMLrub "normal_*" takes, which
-# are its treadmill walking and jogging) and ice-skating takes.
+CONTACT_JOINTS: tuple[str, ...] = ("left_ankle", "left_foot", "right_ankle", "right_foot")
+"""SMPL joints of the ``contacts`` columns (HuMoR's leftFoot, leftToeBase, rightFoot, rightToeBase)."""
+CONTACT_INDEX = tuple(JOINT_INDEX[n] for n in CONTACT_JOINTS)
+
+PER_FRAME_KEYS = ("retarget_residual_cm", "contacts")
+"""Extra clip keys with one row per frame (resampled and trimmed with the motion)."""
+
+# HuMoR's discard list (cleanup_amass_data.py), see :func:`excluded` for the pattern forms.
 DEFAULT_EXCLUDE: tuple[str, ...] = (
-    "*treadmill*", "*biomotionlab_ntroje/*normal_*", "*bmlrub/*normal_*", "*skating*",
+    "re:(^|/)(biomotionlab_ntroje|bmlrub)/[^/]+/[^/_]*_(treadmill|normal)_[^/]*$",
+    "MPI_HDM05/dg/HDM_dg_07-01*",
 )
+
+# HuMoR's frame-rate corrections (process_amass_data.py): path substring -> true frame rate.
+DEFAULT_FPS_FIXES: dict[str, float] = {"BMLhandball": 240.0, "20160930_50032": 59.0, "20161014_50033": 59.0}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,16 +120,40 @@ def resample_rotations(R: Tensor, src_fps: float, dst_fps: float) -> Tensor:
 # ---------------------------------------------------------------------------------------------
 @dataclass
 class FloorConfig:
-    """Floor detection and raised-terrain rejection."""
+    """Floor detection, raised-terrain rejection and foot contacts (HuMoR's rules and thresholds).
 
-    rest_speed: float = 0.2
-    """A toe is resting when its speed is below this (m/s)."""
+    HuMoR states its speed thresholds in metres per frame at the source rate (0.005); here they
+    are speeds, 0.005 m x 120 fps = 0.6 m/s (120 fps is AMASS's usual rate), so that they mean
+    the same at any frame rate.
+    """
+
+    rest_speed: float = 0.6
+    """A toe joint is static when its speed is below this (m/s; HuMoR: 0.005 m per frame)."""
+    cluster_eps: float = 0.005
+    """Static toe heights within this (m) of each other are neighbours in the clustering (HuMoR: 0.005)."""
+    cluster_min_samples: int = 3
+    """A static height with at least this many static heights within ``cluster_eps`` (itself
+    included) is a cluster core (HuMoR: 3)."""
     percentile: float = 5.0
-    """The floor is this percentile of the resting toe heights (robust minimum)."""
-    terrain_height: float = 0.1
-    """Resting toes more than this (m) above the floor count as standing on raised terrain."""
-    terrain_fraction: float = 0.1
-    """Reject the clip when more than this fraction of resting frames are raised."""
+    """Fallback when no toe is ever static or no cluster forms: the floor is this percentile of
+    the lower toe's heights."""
+    terrain_height: float = 0.04
+    """A cluster is raised when its median is more than this (m) above the floor cluster's
+    (HuMoR: 0.04) ..."""
+    terrain_root_height: float = 0.04
+    """... its frames' median root height is more than this (m) above the floor cluster frames'
+    (HuMoR: 0.04; not tested when no root heights are given) ..."""
+    terrain_min_seconds: float = 0.25
+    """... and it holds more than ``int(terrain_min_seconds * fps)`` static heights (HuMoR: 0.25)."""
+    terrain_fraction: float = 0.0
+    """Reject a clip when more than this fraction of its static toe heights lie in raised
+    clusters (0: any raised cluster rejects it, as HuMoR)."""
+    contact_speed: float = 0.6
+    """A foot joint can be in contact when its speed is below this (m/s; HuMoR: 0.005 m per frame)."""
+    contact_toe_height: float = 0.04
+    """... and a toe joint when it is less than this (m) above the resting toe level (HuMoR: 0.04)."""
+    contact_ankle_height: float = 0.08
+    """... and an ankle joint when it is less than this (m) above the resting toe level (HuMoR: 0.08)."""
 
 
 def sole_offset(body_model: Any, betas: Tensor | None = None) -> float:
@@ -125,29 +167,120 @@ def sole_offset(body_model: Any, betas: Tensor | None = None) -> float:
     return float((out.joints[..., list(TOE_JOINTS), 1].mean() - up.min()).item())
 
 
-def estimate_floor(toes_w: np.ndarray, fps: float, sole: float, cfg: FloorConfig = FloorConfig()
-                   ) -> tuple[float, float]:
-    """Floor height and raised-terrain fraction from toe trajectories.
+def joint_speeds(x: np.ndarray, fps: float) -> np.ndarray:
+    """Per-frame speed (m/s) as HuMoR takes it: forward differences, the last one repeated.
 
-    ``toes_w (N, 2, 3)`` world toe joints (Z up) -> ``(floor_z, raised_fraction)``. Per frame the
-    lower toe counts; it is resting when its speed is below ``cfg.rest_speed``. ``floor_z`` is
-    where the mesh sole of a resting foot is (subtract it from z to put the floor at 0) and
-    ``raised_fraction`` the fraction of resting frames whose lower toe is more than
-    ``cfg.terrain_height`` above the floor.
+    ``x (N, K, 3)`` -> ``(N, K)``; zeros when N < 2.
     """
-    # per frame the lower toe (at least one foot is down whenever the body is supported)
-    low = np.argmin(toes_w[..., 2], axis=-1)  # (N,)
-    if toes_w.shape[0] >= 2:
-        v = np.linalg.norm(np.diff(toes_w, axis=0), axis=-1) * fps  # (N-1, 2)
-        v = np.concatenate([v[:1], v], 0)
-        rest = np.take_along_axis(v, low[:, None], -1)[:, 0] < cfg.rest_speed
-    else:
-        rest = np.ones(toes_w.shape[0], dtype=bool)
-    z = np.take_along_axis(toes_w[..., 2], low[:, None], -1)[:, 0]
-    zr = z[rest] if rest.any() else z
-    toe_floor = float(np.percentile(zr, cfg.percentile))
-    raised = float(np.mean(zr > toe_floor + cfg.terrain_height))
-    return toe_floor - sole, raised
+    if x.shape[0] < 2:
+        return np.zeros(x.shape[:2])
+    v = np.linalg.norm(np.diff(x, axis=0), axis=-1) * fps
+    return np.concatenate([v, v[-1:]], 0)
+
+
+def cluster_1d(values: np.ndarray, eps: float, min_samples: int) -> np.ndarray:
+    """Density clustering of scalars (DBSCAN in one dimension). ``(M,) -> (M,)`` int labels.
+
+    A value is a core when at least ``min_samples`` values (itself included) lie within ``eps``;
+    cores closer than ``eps`` to the next core in sorted order are one cluster; a non-core value
+    within ``eps`` of a core joins the nearest core's cluster; the rest are noise (label -1).
+    Labels number the clusters from the lowest values up.
+    """
+    m = values.shape[0]
+    labels = np.full(m, -1, dtype=np.int64)
+    if m == 0:
+        return labels
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    count = np.searchsorted(v, v + eps, side="right") - np.searchsorted(v, v - eps, side="left")
+    core = np.flatnonzero(count >= min_samples)
+    if core.size == 0:
+        return labels
+    cv = v[core]
+    cid = np.concatenate([[0], np.cumsum(np.diff(cv) > eps)])
+    # nearest core of every value
+    k = np.clip(np.searchsorted(cv, v), 1, cv.size) - 1  # core at or below
+    k2 = np.minimum(k + 1, cv.size - 1)  # core above
+    near = np.where(np.abs(cv[k2] - v) < np.abs(cv[k] - v), k2, k)
+    ok = np.abs(cv[near] - v) <= eps
+    lab_sorted = np.where(ok, cid[near], -1)
+    labels[order] = lab_sorted
+    return labels
+
+
+def estimate_floor(toes_w: np.ndarray, fps: float, sole: float, cfg: FloorConfig | None = None,
+                   root_z: np.ndarray | None = None) -> tuple[float, float]:
+    """Floor height and raised-terrain fraction from toe trajectories, by static-toe clustering.
+
+    ``toes_w (N, 2, 3)`` world toe joints (Z up), ``fps`` their frame rate, ``sole`` the toe
+    joint's height above the mesh sole (:func:`sole_offset`), optional ``root_z (N,)`` the
+    pelvis heights -> ``(floor_z, raised_fraction)``: subtract ``floor_z`` from z to put the mesh
+    sole of a resting foot at z = 0.
+
+    The rule (HuMoR's): collect the heights of both toes in every frame where that toe is static
+    (speed below ``cfg.rest_speed``, :func:`joint_speeds`); cluster those heights by density
+    (:func:`cluster_1d`, ``cfg.cluster_eps`` / ``cfg.cluster_min_samples``), since a foot resting
+    on the ground, on a step or on a box gives a tight group of equal heights while a foot
+    passing slowly through some height gives isolated ones; the ground is the cluster with the
+    lowest median, and its median is the resting toe height. Isolated (noise) heights are not a
+    cluster here (HuMoR's loop also takes DBSCAN's noise label as one). Where HuMoR subtracts a
+    fixed 1 cm for the toe joint lying inside the foot, this subtracts ``sole``, the body's own
+    toe-to-sole height.
+
+    ``raised_fraction`` is the fraction of the static heights that lie in raised clusters: a
+    cluster whose median is more than ``cfg.terrain_height`` above the floor cluster's, with more
+    than ``int(cfg.terrain_min_seconds * fps)`` heights, and (when ``root_z`` is given) whose
+    frames have a median root height more than ``cfg.terrain_root_height`` above the floor
+    cluster frames' (the body stood higher, as on a platform, not just lifted a foot).
+
+    Fallback, when no toe is ever static or no cluster forms: ``cfg.percentile`` of the lower
+    toe's heights, ``raised_fraction`` 0.
+    """
+    cfg = FloorConfig() if cfg is None else cfg
+    toes_w = np.asarray(toes_w, dtype=np.float64)
+    n = toes_w.shape[0]
+    static = joint_speeds(toes_w, fps) < cfg.rest_speed  # (N, 2)
+    frames, which = np.nonzero(static)
+    heights = toes_w[frames, which, 2]
+    labels = cluster_1d(heights, cfg.cluster_eps, cfg.cluster_min_samples)
+    ids = np.unique(labels[labels >= 0])
+    if n == 0 or ids.size == 0:
+        low = toes_w[..., 2].min(-1) if n else np.zeros(1)
+        return float(np.percentile(low, cfg.percentile)) - sole, 0.0
+    med = np.array([np.median(heights[labels == i]) for i in ids])
+    f = int(ids[np.argmin(med)])
+    toe_floor = float(med.min())
+    root_floor = None if root_z is None else float(np.median(root_z[np.unique(frames[labels == f])]))
+    min_size = int(cfg.terrain_min_seconds * fps)
+    raised = 0
+    for i, m in zip(ids, med):
+        size = int((labels == i).sum())
+        if i == f or m <= toe_floor + cfg.terrain_height or size <= min_size:
+            continue
+        if root_floor is not None:
+            r = float(np.median(root_z[np.unique(frames[labels == i])]))
+            if r <= root_floor + cfg.terrain_root_height:
+                continue
+        raised += size
+    return toe_floor - sole, raised / heights.size
+
+
+def foot_contacts(joints_w: np.ndarray, fps: float, toe_rest_height: float,
+                  cfg: FloorConfig | None = None) -> np.ndarray:
+    """Foot contact labels, HuMoR's rule. ``joints_w (N, >= 22, 3)`` SMPL joints (floor at z = 0)
+    -> ``(N, 4)`` bool over :data:`CONTACT_JOINTS`.
+
+    A joint is in contact in a frame when its speed (:func:`joint_speeds`) is below
+    ``cfg.contact_speed`` and its height above the resting toe level ``toe_rest_height`` (the z
+    of a static toe joint on the floor, HuMoR's floor height; :func:`sole_offset` in a clip whose
+    sole is at z = 0) is below ``cfg.contact_ankle_height`` (ankles) or ``cfg.contact_toe_height``
+    (toes).
+    """
+    cfg = FloorConfig() if cfg is None else cfg
+    x = np.asarray(joints_w, dtype=np.float64)[:, list(CONTACT_INDEX)]
+    slow = joint_speeds(x, fps) < cfg.contact_speed
+    limit = np.array([cfg.contact_ankle_height, cfg.contact_toe_height] * 2)
+    return slow & (x[..., 2] - toe_rest_height < limit)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -168,7 +301,8 @@ class AmassClip:
     fps: float
     """Frame rate."""
     extra: dict[str, Any] = field(default_factory=dict)
-    """Further keys written to the .npz (e.g. ``retarget_residual_cm``, ``body_model``)."""
+    """Further keys written to the .npz: ``retarget_residual_cm`` (N,), ``body_model`` (str),
+    ``contacts`` (N, 4) bool (:data:`CONTACT_JOINTS`)."""
 
 
 def read_amass(path: str | Path) -> AmassClip:
@@ -182,7 +316,7 @@ def read_amass(path: str | Path) -> AmassClip:
     for key in ("poses", "trans"):
         if key not in data:
             raise InputError(path, f"not an AMASS clip: missing {key!r} (keys: {', '.join(sorted(data))})")
-    fps_key = "mocap_framerate" if "mocap_framerate" in data else "mocap_frame_rate" if "mocap_frame_rate" in data else None
+    fps_key = next((k for k in ("mocap_framerate", "mocap_frame_rate") if k in data), None)
     if fps_key is None:
         raise InputError(path, "not an AMASS clip: missing 'mocap_framerate'")
     poses = np.asarray(data["poses"], dtype=np.float64)
@@ -215,14 +349,40 @@ def read_amass(path: str | Path) -> AmassClip:
     poses72 = np.zeros((poses.shape[0], 72))
     poses72[:, :66] = poses[:, :66]
     extra = {k: v for k, v in data.items() if k in ("retarget_residual_cm", "body_model")}
+    if "contacts" in data:
+        c = np.asarray(data["contacts"])
+        # HuMoR's processed files hold (N, 22) float contacts over all joints: keep the feet.
+        if c.ndim == 2 and c.shape[0] == poses.shape[0] and c.shape[1] >= NUM_BODY_JOINTS:
+            c = c[:, list(CONTACT_INDEX)]
+        if c.shape != (poses.shape[0], len(CONTACT_JOINTS)):
+            raise InputError(path, f"'contacts' has shape {c.shape}; expected ({poses.shape[0]}, "
+                                   f"{len(CONTACT_JOINTS)}) ({', '.join(CONTACT_JOINTS)})")
+        if c.dtype != bool and not np.all(np.isfinite(c.astype(np.float64))):
+            raise InputError(path, "NaN in 'contacts'")
+        extra["contacts"] = c.astype(bool)
     return AmassClip(poses72, trans, betas, gender, fps, extra)
 
 
 def write_clip(path: str | Path, clip: AmassClip) -> None:
-    """Write ``clip`` as an AMASS-layout ``.npz`` (float32 arrays)."""
-    np.savez(path, poses=clip.poses.astype(np.float32), trans=clip.trans.astype(np.float32),
-             betas=clip.betas.astype(np.float32), gender=np.array(clip.gender),
-             mocap_framerate=np.array(clip.fps, dtype=np.float64), **clip.extra)
+    """Write ``clip`` as an AMASS-layout ``.npz`` (float32 arrays, ``contacts`` bool).
+
+    The file appears whole or not at all (written beside it, then renamed), so that a batch
+    import interrupted mid-write can be resumed by skipping the clips that exist.
+    """
+    path = Path(path)
+    extra = dict(clip.extra)
+    if "contacts" in extra:
+        extra["contacts"] = np.asarray(extra["contacts"]).astype(bool)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, poses=clip.poses.astype(np.float32), trans=clip.trans.astype(np.float32),
+                     betas=clip.betas.astype(np.float32), gender=np.array(clip.gender),
+                     mocap_framerate=np.array(clip.fps, dtype=np.float64), **extra)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def clip_tensors(clip: AmassClip, dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor, Tensor]:
@@ -252,6 +412,9 @@ def resample_clip(clip: AmassClip, fps: float = TARGET_FPS) -> AmassClip:
     if "retarget_residual_cm" in extra:
         extra["retarget_residual_cm"] = resample_linear(
             torch.as_tensor(np.asarray(extra["retarget_residual_cm"], dtype=np.float64)), clip.fps, fps).numpy()
+    if "contacts" in extra:  # labels: the nearest source frame
+        src = np.rint(resample_times(clip.poses.shape[0], clip.fps, fps)).astype(np.int64)
+        extra["contacts"] = np.asarray(extra["contacts"])[np.minimum(src, clip.poses.shape[0] - 1)]
     return AmassClip(poses, trans, clip.betas, clip.gender, fps, extra)
 
 
@@ -266,12 +429,15 @@ class AmassConfig:
     min_seconds: float = 1.0
     """Clips shorter than this after trimming are dropped."""
     exclude: list[str] = field(default_factory=lambda: list(DEFAULT_EXCLUDE))
-    """Glob patterns (``fnmatch``, case-insensitive) on the clip path relative to the root, with
-    ``/`` separators; a clip matching any is skipped. A pattern without ``*`` matches as a substring."""
+    """Patterns on the clip's path (see :func:`excluded`); a clip matching any is skipped.
+    Default: HuMoR's discard list."""
+    fps_fixes: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_FPS_FIXES))
+    """Path substring (case-sensitive, ``/`` separators) -> the clip's true frame rate, used
+    instead of its ``mocap_framerate``. Default: HuMoR's corrections."""
     floor: FloorConfig = field(default_factory=FloorConfig)
-    """Floor detection and raised-terrain rejection."""
+    """Floor detection, raised-terrain rejection and foot contacts."""
     body_model: str = "standin"
-    """Body model for the joints the floor needs ("standin" or a model path)."""
+    """Body model for the joints the floor and contacts need ("standin" or a model path)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -281,42 +447,87 @@ class ClipRejected(Exception):
     """A valid clip that preprocessing drops (too short, raised terrain); the message says why."""
 
 
-def excluded(rel_path: str, patterns: list[str]) -> str | None:
-    """The first pattern that ``rel_path`` matches (see :attr:`AmassConfig.exclude`), else None."""
-    low = rel_path.replace("\\", "/").lower()
+def _glob_parts_match(parts: list[str], pattern: str) -> bool:
+    pp = [p for p in pattern.split("/") if p]
+    k = len(pp)
+    return k > 0 and any(all(fnmatch.fnmatchcase(parts[i + m], pp[m]) for m in range(k))
+                         for i in range(len(parts) - k + 1))
+
+
+def excluded(path: str | Path, patterns: list[str]) -> str | None:
+    """The first pattern that a clip's path matches, else None (case-insensitive).
+
+    Two pattern forms:
+
+    - a glob over whole path components: ``/``-separated component patterns (``fnmatch``: ``*``
+      and ``?`` stay within one component) that must match consecutive components of the path,
+      anywhere in it. ``MPI_HDM05/dg/HDM_dg_07-01*`` matches ``.../MPI_HDM05/dg/HDM_dg_07-01_01_120_poses.npz``;
+      ``*treadmill*`` matches any component containing "treadmill"; ``CMU/01`` a folder;
+    - ``re:<regular expression>``, searched in the ``/``-separated path (``re.search``).
+
+    Matching by component keeps a pattern from reaching across folders or into other names
+    (``*normal_*`` on the whole path would also drop ``abnormal_`` takes).
+    """
+    path = str(path).replace("\\", "/")
+    parts = [p for p in path.lower().split("/") if p]
     for p in patterns:
-        pl = p.lower()
-        if ("*" in pl or "?" in pl) and fnmatch.fnmatchcase(low, pl) or pl in low:
+        if p.startswith("re:"):
+            if re.search(p[3:], path, flags=re.IGNORECASE):
+                return p
+        elif _glob_parts_match(parts, p.lower()):
             return p
     return None
 
 
+def fixed_frame_rate(path: str | Path, fps: float, fixes: dict[str, float]) -> tuple[float, str | None]:
+    """A clip's true frame rate: ``(fps, None)``, or ``(fixed, substring)`` when the path
+    (``/`` separators) contains one of ``fixes``' substrings (the first in order)."""
+    p = str(path).replace("\\", "/")
+    for sub, f in fixes.items():
+        if sub in p:
+            return float(f), sub
+    return float(fps), None
+
+
 def put_floor_at_zero(clip: AmassClip, body_model: Any, cfg: FloorConfig) -> tuple[AmassClip, float]:
-    """Shift ``trans`` so the floor is z = 0. Returns the clip and its raised-terrain fraction."""
+    """Shift ``trans`` so the floor is z = 0 (:func:`estimate_floor` on the clip's toes and pelvis)
+    and label foot contacts (:func:`foot_contacts`, stored as ``extra["contacts"]``).
+
+    Returns the clip and its raised-terrain fraction.
+    """
     joints = clip_joints(clip, body_model).double().numpy()
     sole = sole_offset(body_model, torch.as_tensor(clip.betas))
-    floor_z, raised = estimate_floor(joints[:, list(TOE_JOINTS)], clip.fps, sole, cfg)
+    floor_z, raised = estimate_floor(joints[:, list(TOE_JOINTS)], clip.fps, sole, cfg, root_z=joints[:, 0, 2])
     trans = clip.trans.copy()
     trans[:, 2] -= floor_z
-    return AmassClip(clip.poses, trans, clip.betas, clip.gender, clip.fps, clip.extra), raised
+    joints[..., 2] -= floor_z
+    extra = dict(clip.extra)
+    extra["contacts"] = foot_contacts(joints, clip.fps, sole, cfg)
+    return AmassClip(clip.poses, trans, clip.betas, clip.gender, clip.fps, extra), raised
 
 
-def preprocess_clip(clip: AmassClip, body_model: Any, cfg: AmassConfig = AmassConfig(),
+def preprocess_clip(clip: AmassClip, body_model: Any, cfg: AmassConfig | None = None,
                     path: str | Path | None = None) -> AmassClip:
-    """Resample, trim, floor; raises :class:`ClipRejected` for short or raised-terrain clips."""
+    """Fix the frame rate (from ``path``, :attr:`AmassConfig.fps_fixes`), resample, trim, floor,
+    label contacts; raises :class:`ClipRejected` for short or raised-terrain clips."""
+    cfg = AmassConfig() if cfg is None else cfg
+    if path is not None:
+        fps, _ = fixed_frame_rate(path, clip.fps, cfg.fps_fixes)
+        if fps != clip.fps:
+            clip = AmassClip(clip.poses, clip.trans, clip.betas, clip.gender, fps, clip.extra)
     c = resample_clip(clip, cfg.fps)
     n = c.poses.shape[0]
     k = int(math.floor(n * cfg.trim_fraction))
     keep = slice(k, n - k)
-    extra = {key: (np.asarray(v)[keep] if key == "retarget_residual_cm" else v) for key, v in c.extra.items()}
+    extra = {key: (np.asarray(v)[keep] if key in PER_FRAME_KEYS else v) for key, v in c.extra.items()}
     c = AmassClip(c.poses[keep], c.trans[keep], c.betas, c.gender, c.fps, extra)
     n_keep = c.poses.shape[0]
     if n_keep < cfg.min_seconds * cfg.fps:
         raise ClipRejected(f"{n_keep} frames after trimming, under {cfg.min_seconds:g} s")
     c, raised = put_floor_at_zero(c, body_model, cfg.floor)
     if raised > cfg.floor.terrain_fraction:
-        raise ClipRejected(f"raised terrain: {100 * raised:.0f}% of resting frames have the lower toe more than "
-                           f"{cfg.floor.terrain_height:g} m above the floor")
+        raise ClipRejected(f"raised terrain: {100 * raised:.0f}% of the static toe heights are on a level more "
+                           f"than {cfg.floor.terrain_height:g} m above the floor")
     return c
 
 

@@ -12,15 +12,20 @@ blend of BVH joints) at the same place. Per clip:
    times the smallest rotation that points its bone(s) at the mapped descendant(s) (Kabsch for
    several). From it a fixed per-joint rest-offset correction ``C_j`` (a rotation) is found so that
    ``G_j ~ (M R_bvh_j) C_j`` over the clip; joints whose orientation positions do not observe
-   (head, wrists, toes) take their parent's correction.
+   (head, wrists, toes) take their parent's correction, or the root's (mapping
+   ``end_correction: root``, for skeletons whose joint frames are all parallel in the zero pose).
 4. Joint rotations (6D) and root translation of all frames at once (Adam): squared joint
    position error + ``w_orient`` * distance to the corrected BVH orientations (fixes twist and
    end joints) + ``w_prior`` * local rotation of joints without a BVH counterpart toward zero
    + ``w_smooth`` * joint acceleration.
-5. Floor at z = 0 (:func:`smartmocap.data.amass.estimate_floor` on the fitted toes).
+5. Floor at z = 0 (:func:`smartmocap.data.amass.estimate_floor` on the fitted toes and pelvis)
+   and foot contact labels (:func:`smartmocap.data.amass.foot_contacts`), stored as ``contacts``.
 
-The residual reported is, per frame, the mean distance (cm) between the mapped body joints and
-their BVH targets.
+Fit quality, per frame: the residual, the mean distance (cm) between the mapped body joints and
+their BVH targets (position weights); the bone-direction error, the mean angle (degrees) between
+the body's and the BVH's direction from each mapped joint's nearest mapped ancestor to it, over
+all bones and per bone chain (:data:`CHAINS`: spine with neck and head, each leg, each arm), so
+that a folded spine shows in its own number.
 """
 
 from __future__ import annotations
@@ -36,14 +41,32 @@ import yaml
 from torch import Tensor
 
 from smartmocap.body.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_BODY_JOINTS, PARENTS
-from smartmocap.data.amass import (TOE_JOINTS, AmassClip, FloorConfig, estimate_floor, resample_linear,
-                                   resample_rotations, sole_offset)
+from smartmocap.data.amass import (
+    TOE_JOINTS,
+    AmassClip,
+    FloorConfig,
+    estimate_floor,
+    foot_contacts,
+    resample_linear,
+    resample_rotations,
+    sole_offset,
+)
 from smartmocap.data.bvh import Bvh, bvh_positions
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 PRESETS = ("bandai", "cmu")
+
+CHAINS: dict[str, tuple[str, ...]] = {
+    "spine": ("spine1", "spine2", "spine3", "neck", "head"),
+    "left_leg": ("left_hip", "left_knee", "left_ankle", "left_foot"),
+    "right_leg": ("right_hip", "right_knee", "right_ankle", "right_foot"),
+    "left_arm": ("left_collar", "left_shoulder", "left_elbow", "left_wrist"),
+    "right_arm": ("right_collar", "right_shoulder", "right_elbow", "right_wrist"),
+}
+"""Bone chains of the per-chain direction error: a mapped bone (joint, nearest mapped ancestor)
+belongs to the chain of its joint (the pelvis is the root, no bone)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -79,6 +102,11 @@ class JointMapping:
     """SMPL joints with no BVH counterpart (documentation; they get the zero-rotation prior)."""
     source: str = ""
     """Where the mapping was read from."""
+    end_correction: str = "parent"
+    """Rest-offset correction of the joints whose orientation positions do not observe (head,
+    wrists, toes): ``parent`` (their parent's, right when the BVH's joint frames follow its bones,
+    as Bandai's) or ``root`` (the root's, right when every BVH joint frame is parallel to the
+    world in the BVH's zero pose and SMPL's zero pose has the same end-joint frames, as CMU's)."""
 
     def bvh_joints(self) -> set[str]:
         return {n for t in self.targets for n in t.blend} | {t.orient for t in self.targets if t.orient}
@@ -132,7 +160,10 @@ def _mapping_from_dict(d: Any, source: Path) -> JointMapping:
     if not any(t.smpl == 0 for t in targets):
         raise InputError(source, "the mapping must map 'pelvis' (the root)")
     unmapped = [str(u) for u in d.get("unmapped", [])]
-    return JointMapping(str(d.get("name", source.stem)), up, units, targets, unmapped, str(source))
+    end = str(d.get("end_correction", "parent"))
+    if end not in ("parent", "root"):
+        raise InputError(source, f"end_correction must be 'parent' or 'root' (got {end!r})")
+    return JointMapping(str(d.get("name", source.stem)), up, units, targets, unmapped, str(source), end)
 
 
 def load_mapping(spec: str | Path) -> JointMapping:
@@ -156,8 +187,11 @@ def mapping_to_dict(m: JointMapping) -> dict[str, Any]:
             joints[name] = t.orient
         else:
             joints[name] = {"bvh": dict(t.blend), "weight": t.weight, "orient": t.orient}
-    return {"name": m.name, "up_axis": m.up_axis, "units_to_m": m.units_to_m, "joints": joints,
-            "unmapped": list(m.unmapped)}
+    d = {"name": m.name, "up_axis": m.up_axis, "units_to_m": m.units_to_m, "joints": joints,
+         "unmapped": list(m.unmapped)}
+    if m.end_correction != "parent":  # the default stays out (config files of earlier imports)
+        d["end_correction"] = m.end_correction
+    return d
 
 
 def axes_to_zup(up_axis: str) -> Tensor:
@@ -207,6 +241,9 @@ class RetargetResult:
     """(N,) mean joint distance to the BVH targets per frame, cm (position weights)."""
     direction_deg: np.ndarray
     """(N,) mean angle between body and BVH bone directions per frame, degrees."""
+    direction_deg_chains: dict[str, np.ndarray]
+    """Chain name (:data:`CHAINS`) -> (N,) the same mean over that chain's mapped bones; chains
+    without a mapped bone are absent."""
     joints_w: np.ndarray
     """(N, 24, 3) fitted joints, world (floor at 0)."""
     targets_w: np.ndarray
@@ -370,9 +407,10 @@ def fit_shape(body_model: Any, targets: Tensor, mapping: JointMapping, cfg: Reta
     return betas.detach()
 
 
-def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConfig = RetargetConfig(),
+def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConfig | None = None,
              path: str | Path = "<bvh>") -> RetargetResult:
-    """Fit the body model to one BVH clip (see the module docstring)."""
+    """Fit the body model to one BVH clip (see the module docstring; ``cfg`` None: the defaults)."""
+    cfg = RetargetConfig() if cfg is None else cfg
     mapping.check(bvh, path)
     dtype = body_model.v_template.dtype
     pos64, Rb64 = bvh_world(bvh, mapping, cfg.fps)
@@ -397,6 +435,8 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
         if _first_mapped(j, mset, children):
             Rb = Rb64[:, orient_src[j]]
             C[j] = _project_so3((Rb.transpose(-1, -2) @ G0[:, j]).sum(0))
+        elif mapping.end_correction == "root" and 0 in C:  # not observed: the root's correction
+            C[j] = C[0]
         else:  # orientation not observed by positions: its parent's correction
             p = PARENTS[j]
             while p >= 0 and p not in C:
@@ -460,12 +500,21 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
         resid_cm = ((J[:, mp_t] - targets.double()).norm(dim=-1) * wpos.double()).sum(-1) / wpos.double().sum() * 100
         d = torch.nn.functional.normalize(J[:, bj] - J[:, bp], dim=-1)
         cosang = (d * dir_t.double()).sum(-1).clamp(-1, 1)
-        dir_deg = torch.rad2deg(torch.acos(cosang)).mean(-1) if bones else torch.zeros(n, dtype=torch.float64)
+        ang_deg = torch.rad2deg(torch.acos(cosang))  # (N, bones)
+        dir_deg = ang_deg.mean(-1) if bones else torch.zeros(n, dtype=torch.float64)
+        chain_of = {JOINT_INDEX[j]: c for c, joints in CHAINS.items() for j in joints}
+        dir_chains = {}
+        for c in CHAINS:
+            cols = [k for k, b in enumerate(bones) if chain_of.get(b[0]) == c]
+            if cols:
+                dir_chains[c] = ang_deg[:, cols].mean(-1).numpy()
         if not torch.isfinite(resid_cm).all():
             raise InputError(path, "retargeting diverged (non-finite result)")
         sole = sole_offset(body_model, betas)
-        floor_z, _ = estimate_floor(J[:, list(TOE_JOINTS)].numpy(), cfg.fps, sole, cfg.floor)
+        floor_z, _ = estimate_floor(J[:, list(TOE_JOINTS)].numpy(), cfg.fps, sole, cfg.floor,
+                                    root_z=J[:, 0, 2].numpy())
         shift = torch.tensor([0.0, 0.0, floor_z], dtype=torch.float64)
+        contacts = foot_contacts((J - shift)[:, :NUM_BODY_JOINTS].numpy(), cfg.fps, sole, cfg.floor)
         aa = rot.matrix_to_axis_angle(R.double())  # (N, 22, 3)
         poses = torch.zeros(n, 72, dtype=torch.float64)
         poses[:, :66] = aa.reshape(n, 66)
@@ -473,8 +522,10 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
     resid = resid_cm.numpy()
     clip = AmassClip(poses.numpy(), trans.numpy(), betas.double().numpy(), "neutral", cfg.fps,
                      {"retarget_residual_cm": resid.astype(np.float32),
-                      "body_model": np.array(str(getattr(body_model, "kind", "standin")))})
-    return RetargetResult(clip, resid, dir_deg.numpy(), (J - shift).numpy(), (targets.double() - shift).numpy())
+                      "body_model": np.array(str(getattr(body_model, "kind", "standin"))),
+                      "contacts": contacts})
+    return RetargetResult(clip, resid, dir_deg.numpy(), dir_chains, (J - shift).numpy(),
+                          (targets.double() - shift).numpy())
 
 
 def config_to_dict(cfg: RetargetConfig) -> dict[str, Any]:

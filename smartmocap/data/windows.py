@@ -20,6 +20,7 @@ DataLoader worker.
 
 from __future__ import annotations
 
+import fnmatch
 import math
 import sys
 from collections.abc import Sequence
@@ -32,11 +33,20 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
-from smartmocap.data.amass import clip_tensors, read_amass, slerp
+from smartmocap.data.amass import TOE_JOINTS, clip_tensors, estimate_floor, read_amass, slerp, sole_offset
 from smartmocap.geometry import rotations as rot
 from smartmocap.errors import InputError
 from smartmocap.geometry.canonical import canonicalize_motion
 from smartmocap.geometry.motion import flatten_features, motion_features
+
+
+def mean_shape_floor(joints_w: Tensor, fps: float, sole: float) -> float:
+    """Floor height (m) of a mean-shape motion: ``joints_w (T, 22, 3)`` world joints (Z up) ->
+    the z at which the mesh sole of a resting foot is (:func:`smartmocap.data.amass.estimate_floor`
+    on the toe joints, ``sole`` = :func:`smartmocap.data.amass.sole_offset` of the mean shape)."""
+    toes = joints_w[:, list(TOE_JOINTS)].detach().double().cpu().numpy()
+    floor_z, _ = estimate_floor(toes, fps, sole)
+    return float(floor_z)
 
 
 def _warn(msg: str) -> None:
@@ -51,13 +61,19 @@ class MotionWindowDataset(Dataset):
     seeds the window starts (default seed 0). Corrupt clips and clips shorter than ``window`` are
     skipped with a warning, or raise :class:`InputError` when only one clip is given.
 
+    ``refloor`` (default True): the clips' floor was put at z = 0 at import with each clip's own
+    shape, but the windows pose the MEAN shape, whose feet sit elsewhere (3-4 cm below the floor
+    on the Bandai clips). So the floor is estimated again on the mean-shape body
+    (:func:`mean_shape_floor`, the same rule as at import) and subtracted: the mean-shape sole
+    touches z = 0, as the fitter's ground term expects.
+
     Items: ``{"x": (window, 22, 9) float32, "body_pose": (window, 21, 3) float32 axis-angle,
     "clip": int}`` (``clip`` indexes :attr:`paths`).
     """
 
     def __init__(self, clip_paths: Sequence[str | Path], body_model: Any, window: int = 25,
                  windows_per_clip: int = 1, generator: torch.Generator | None = None,
-                 speed_range: tuple[float, float] | None = None):
+                 speed_range: tuple[float, float] | None = None, refloor: bool = True):
         if window < 1 or windows_per_clip < 1:
             raise ValueError("window and windows_per_clip must be >= 1")
         if speed_range is not None and not 0 < speed_range[0] <= speed_range[1]:
@@ -71,6 +87,8 @@ class MotionWindowDataset(Dataset):
         self.R_global_w: list[Tensor] = []  # (T, 22, 3, 3)
         self.body_pose: list[Tensor] = []  # (T, 21, 3)
         dtype = body_model.v_template.dtype
+        sole = sole_offset(body_model) if refloor else 0.0
+        self.refloor = bool(refloor)
         for p in clip_paths:
             p = Path(p)
             try:
@@ -87,8 +105,12 @@ class MotionWindowDataset(Dataset):
             with torch.no_grad():
                 out = body_model(torch.zeros(body_model.num_betas, dtype=dtype), go, bp, tr,
                                  return_vertices=False)
+            joints = out.joints[:, :NUM_BODY_JOINTS]
+            if refloor:
+                joints = joints - torch.tensor([0.0, 0.0, mean_shape_floor(joints, clip.fps, sole)],
+                                               dtype=joints.dtype)
             self.paths.append(p)
-            self.joints_w.append(out.joints[:, :NUM_BODY_JOINTS].float().contiguous())
+            self.joints_w.append(joints.float().contiguous())
             self.R_global_w.append(out.R_global[:, :NUM_BODY_JOINTS].float().contiguous())
             self.body_pose.append(torch.as_tensor(clip.poses[:, 3:66].reshape(n, 21, 3), dtype=torch.float32))
         if not self.paths:
@@ -186,6 +208,35 @@ def feature_stats(dataset: MotionWindowDataset, stride: int = 1, min_std: float 
     var = (s2 / count - mean * mean).clamp_min(0)
     std = var.sqrt().clamp_min(min_std)
     return mean.float().numpy(), std.float().numpy()
+
+
+def matches(path: str | Path, patterns: Sequence[str]) -> bool:
+    """Whether the clip's file stem (no folder, no ``.npz``) matches one of the glob ``patterns``
+    (:func:`fnmatch.fnmatchcase`, e.g. ``"dataset-2_*_00[123]"``)."""
+    stem = Path(path).stem
+    return any(fnmatch.fnmatchcase(stem, p) for p in patterns)
+
+
+def assign_splits(paths: Sequence[str | Path], val_fraction: float = 0.2, seed: int = 0,
+                  val_pool: Sequence[str] = ("*",), test: Sequence[str] = ()) -> dict[str, list[Path]]:
+    """Train / validation / test clips by file: ``{"train": [...], "val": [...], "test": [...]}``.
+
+    Clips whose stem matches a ``test`` pattern are the test split, never trained or tuned on.
+    Of the rest, those matching a ``val_pool`` pattern are split by :func:`split_clips`
+    (``val_fraction``, ``seed``); the others all train. With the defaults this is
+    ``split_clips`` of every clip. Because ``split_clips`` sees only the pool, adding clips
+    outside the pool (another data set) leaves the pool's validation split unchanged.
+    """
+    ps = sorted(Path(p) for p in paths)
+    test_p = [p for p in ps if matches(p, test)]
+    rest = [p for p in ps if not matches(p, test)]
+    pool = [p for p in rest if matches(p, val_pool)]
+    other = [p for p in rest if not matches(p, val_pool)]
+    if pool and val_fraction > 0:
+        train, val = split_clips(pool, val_fraction, seed)
+    else:
+        train, val = list(pool), []
+    return {"train": sorted(train + other), "val": val, "test": test_p}
 
 
 def split_clips(paths: Sequence[str | Path], val_fraction: float = 0.2, seed: int = 0

@@ -1,6 +1,6 @@
 """Pinhole cameras with OpenCV distortion: projection, look-at, intrinsics. Torch, differentiable.
 
-Conventions (DESIGN.md): OpenCV camera axes (x right, y down, z forward); extrinsics are
+Conventions (docs/FORMATS.md): OpenCV camera axes (x right, y down, z forward); extrinsics are
 world-to-camera, ``x_cam = R_w2c @ x_world + t_w2c``; camera centre ``c = -R_w2c^T @ t_w2c``.
 Pixel centres are at integer coordinates (OpenCV). Distortion is OpenCV's 5-coefficient model
 ``(k1, k2, p1, p2, k3)``.

@@ -1,4 +1,4 @@
-"""The ground frame (DESIGN.md): canonicalize a motion about the vertical axis.
+"""The ground frame (docs/FORMATS.md): canonicalize a motion about the vertical axis.
 
 World is Z-up with the ground at z = 0. The body's own frame is Y-up, facing +Z, left on +X,
 so the body's forward in the world is the third column of its root orientation,

@@ -1,4 +1,4 @@
-"""The motion-prior representation x (DESIGN.md, "Motion prior").
+"""The motion-prior representation x (docs/FORMATS.md section 6).
 
 Per frame and body joint, 9 numbers: the 6D of the joint's GLOBAL orientation
 (:func:`smartmocap.geometry.rotations.matrix_to_rot6d`, first two columns) followed by the

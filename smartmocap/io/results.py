@@ -1,4 +1,4 @@
-"""``result.npz``: the fit's output schema (DESIGN.md, output contract), checked on save and load.
+"""``result.npz``: the fit's output schema (docs/FORMATS.md section 3), checked on save and load.
 
 Required keys are in :data:`RESULT_KEYS` (dtype kind, shape pattern over the symbols T frames,
 C cameras, K keypoints). Known optional keys are in :data:`OPTIONAL_KEYS`; any other key is kept
@@ -119,7 +119,7 @@ def save_result(path: str | Path, result: dict, overwrite: bool = False) -> None
     """Validate and write ``result`` to ``path`` (npz, written atomically)."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise InputError(path, "already exists; pass overwrite=True (--overwrite) to replace it")
+        raise InputError(path, "already exists (set overwrite to replace it)")
     arrays = validate_result(result, path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:

@@ -183,7 +183,7 @@ def write_sequence(
     old_files = sorted(kp_root.glob("*/*.json")) if kp_root.is_dir() else []
     if not overwrite and (yaml_path.exists() or old_files):
         existing = yaml_path if yaml_path.exists() else old_files[0]
-        raise InputError(existing, "already exists; pass overwrite=True (--overwrite) to replace the sequence")
+        raise InputError(existing, "already exists (set overwrite to replace the sequence)")
     for p in old_files:
         p.unlink()
     for p in {p.parent for p in old_files}:

@@ -26,8 +26,9 @@ __all__ = ["MotionVAE", "MotionVAEConfig", "PoseVAE", "PoseVAEConfig", "PoseDeco
 
 
 def _missing(path: Path, what: str) -> InputError:
-    return InputError(path, f"shipped {what} weights not found; train them with "
-                      f"`smartmocap train-prior --config configs/prior/<name>.yaml --data FOLDER`")
+    return InputError(path, f"shipped {what} weights not found; train them (smartmocap.priors.train.train_prior "
+                      "with a config from configs/prior/, the train-prior command) and put the run's "
+                      f"weights.pt here")
 
 
 def load_default_motion_prior(map_location: str | torch.device = "cpu") -> MotionVAE:

@@ -5,7 +5,7 @@ position]``, see ``smartmocap.geometry.motion``), flattened joint-major to ``(B,
 z-normalized with the dataset mean/std stored in the model (buffers ``feat_mean``,
 ``feat_std``, shape ``(198,)``) and transposed to ``(B, 198, 25)`` for ``Conv1d``.
 
-Architecture (DESIGN.md "Motion prior", paper section III-B), width ``D`` and latent ``L``:
+Architecture (paper section III-B; docs/DECISIONS.md), width ``D`` and latent ``L``:
 
 - encoder ``enc``: ``conv_in`` Conv1d(198, D, k3, p1) + GELU; ``blocks.{0..3}`` residual blocks
   ``h + conv2(GELU(conv1(h)))`` with ``conv1`` Conv1d(D, D, k3, p1, no bias) and ``conv2``
@@ -164,7 +164,7 @@ class MotionVAE(nn.Module):
     def encode(self, x: Tensor) -> torch.distributions.Normal:
         """``x (..., 25, 22, 9)`` -> ``Normal(mu, exp(0.5 logvar))`` over ``(..., L)``."""
         mu, logvar = self.encode_normalized(self.normalize(x))
-        return torch.distributions.Normal(mu, torch.exp(0.5 * logvar))
+        return torch.distributions.Normal(mu, torch.exp(0.5 * logvar), validate_args=False)  # no host sync
 
     def mu(self, x: Tensor) -> Tensor:
         """Encoder mean, the fitter's ``E_m`` input. ``(..., 25, 22, 9) -> (..., L)``."""

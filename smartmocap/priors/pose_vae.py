@@ -1,6 +1,6 @@
 """The pose prior: a VAE over the 21 body joints' rotations, in VPoser v2's layout.
 
-The module tree and parameter names follow VPoser v2 (DESIGN.md "Pose prior") so that official
+The module tree and parameter names follow VPoser v2 (docs/DECISIONS.md, Priors) so that official
 ``V02_05`` weights map onto it by name (:meth:`PoseVAE.from_vposer_state_dict`):
 
 ``encoder_net``: 0 Flatten, 1 BatchNorm1d(63), 2 Linear(63, 512), 3 LeakyReLU,
@@ -58,7 +58,8 @@ class NormalHead(nn.Module):
         self.logvar = nn.Linear(hidden, latent)
 
     def forward(self, h: Tensor) -> torch.distributions.Normal:
-        return torch.distributions.Normal(self.mu(h), F.softplus(self.logvar(h)))
+        # validate_args=False: argument validation reads the tensors back (a host sync per call)
+        return torch.distributions.Normal(self.mu(h), F.softplus(self.logvar(h)), validate_args=False)
 
 
 class PoseVAE(nn.Module):
@@ -103,7 +104,7 @@ class PoseVAE(nn.Module):
         lead = body_pose.shape[:-2] if body_pose.shape[-2:] == (self.cfg.joints, 3) else body_pose.shape[:-1]
         q = self.encoder_net(body_pose.reshape(-1, n_in))
         return torch.distributions.Normal(q.loc.reshape(lead + q.loc.shape[-1:]),
-                                          q.scale.reshape(lead + q.scale.shape[-1:]))
+                                          q.scale.reshape(lead + q.scale.shape[-1:]), validate_args=False)
 
     def mu(self, body_pose: Tensor) -> Tensor:
         """Encoder mean. ``(..., 21, 3) -> (..., 32)``."""

@@ -1,5 +1,8 @@
 """Training of the motion and pose priors (``smartmocap train-prior``): one flat loop.
 
+The loop is the same for both priors; what differs (model, batch loss, validation metrics and
+their names, data) is a task object of :mod:`smartmocap.priors.tasks` chosen by ``prior``.
+
 Single process on CPU or one GPU (``device``), or DistributedDataParallel when launched by
 ``torchrun`` (``WORLD_SIZE > 1``): each process takes ``LOCAL_RANK``'s GPU (NCCL) or the CPU
 (gloo), a ``DistributedSampler`` shards the data and only rank 0 writes files.
@@ -9,6 +12,13 @@ Run directory (``out``): ``config.yaml`` (resolved config), ``log.csv`` (one row
 cm for the motion prior, mean geodesic error in degrees for the pose prior), ``weights.pt``
 (``best.pt`` exported without optimizer state, ``export_dtype`` weights), ``nonfinite_batch.pt``
 (only when a step produced NaN/inf, which stops training with epoch, step and batch).
+
+Host syncs: a step only queues work on the device; the loss and its terms are summed there.
+Every ``log_every`` steps and at the end of each epoch, one check reads back whether any loss
+since the previous check was NaN/inf (and the running loss for the progress bar). The losses
+and batches of the steps since the last check are kept, so a failed check names the first bad
+step exactly (epoch, step, batch, clips), saves its batch to ``nonfinite_batch.pt`` and stops
+before the epoch's checkpoint is written: ``last.pt`` never holds the diverged weights.
 
 Determinism: the shuffle order of epoch ``e`` and the reparametrization noise are seeded by
 ``(seed, e, rank)``, so resuming from an epoch's ``last.pt`` continues exactly as an
@@ -20,28 +30,27 @@ resume repeats that epoch.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-import numpy as np
 import torch
-import yaml
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
+from smartmocap import config
+from smartmocap.data.poses import PoseFrameDataset
 from smartmocap.errors import InputError
-from smartmocap.geometry.rotations import axis_angle_to_matrix
-from smartmocap.priors import augment, losses
-from smartmocap.priors.checkpoint import (export_weights, load_checkpoint, make_checkpoint,
-                                          save_checkpoint)
-from smartmocap.priors.motion_vae import MotionVAE, MotionVAEConfig
-from smartmocap.priors.pose_vae import PoseVAE, PoseVAEConfig
+from smartmocap.priors.checkpoint import export_weights, load_checkpoint, make_checkpoint, save_checkpoint
+from smartmocap.priors.tasks import TASKS, PriorTask, make_task
+
+__all__ = ["RUN_FILES", "NonFiniteLossError", "PoseFrameDataset", "TrainConfig", "build_datasets", "build_model",
+           "config_from_dict", "evaluate", "find_clips", "learning_rate", "load_config", "plot_log",
+           "prepare_run_dir", "train_prior"]
 
 RUN_FILES = ("config.yaml", "log.csv", "loss.png", "last.pt", "best.pt", "weights.pt", "nonfinite_batch.pt")
 
@@ -50,10 +59,11 @@ RUN_FILES = ("config.yaml", "log.csv", "loss.png", "last.pt", "best.pt", "weight
 class TrainConfig:
     """Everything a prior training run needs; ``configs/prior/*.yaml`` set these keys."""
 
-    prior: str = "motion"
+    prior: Literal["motion", "pose"] = "motion"
     """Which prior: ``"motion"`` (motion VAE over 25-frame windows) or ``"pose"`` (VPoser-style)."""
-    data: str = ""
-    """Folder of processed AMASS-layout clips (``*.npz``, searched recursively)."""
+    data: list[str] = field(default_factory=list)
+    """Folder(s) of processed AMASS-layout clips (``*.npz``, searched recursively); one folder
+    may be given as a string."""
     out: str = "runs/prior"
     """Run directory for checkpoints, log, plot and the resolved config."""
     body_model: str = "standin"
@@ -72,6 +82,12 @@ class TrainConfig:
     """Fraction of clips (whole files) held out for validation (paper: 20 %)."""
     split_seed: int = 0
     """Seed of the train/validation split of the clips."""
+    val_pool: list[str] = field(default_factory=lambda: ["*"])
+    """Glob patterns (clip file stems) of the clips the validation split is drawn from
+    (``val_fraction`` of them); clips outside the pool all train (data/windows.py ``assign_splits``)."""
+    test_clips: list[str] = field(default_factory=list)
+    """Glob patterns (clip file stems) of a test split: never trained or validated on
+    (e.g. ``dataset-2_*_00[123]``, the Bandai-Namco dataset-2 test takes)."""
     windows_per_clip: int = 1
     """Random windows drawn per training clip per epoch (paper: 1; small data sets need more)."""
     val_windows_per_clip: int = 8
@@ -94,7 +110,7 @@ class TrainConfig:
     """Peak AdamW learning rate (paper: 3e-5)."""
     min_lr: float = 3e-6
     """Final learning rate of the cosine schedule."""
-    lr_schedule: str = "constant"
+    lr_schedule: Literal["constant", "cosine"] = "constant"
     """``"constant"`` (paper) or ``"cosine"`` (linear warmup, cosine decay to ``min_lr``)."""
     warmup_steps: int = 0
     """Linear warmup steps (both schedules)."""
@@ -122,6 +138,9 @@ class TrainConfig:
     """Pose VAE: weight of the KL term (VPoser v2: 0.005)."""
     val_every: int = 10
     """Validate every this many epochs (and after the last one; paper: 10)."""
+    log_every: int = 50
+    """Steps between the host syncs of the loop: the NaN/inf check of the losses and the
+    progress bar's running loss (also at the end of every epoch)."""
     device: str = "cpu"
     """``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (under torchrun: each rank's LOCAL_RANK GPU)."""
     num_threads: int = 2
@@ -132,18 +151,18 @@ class TrainConfig:
     """Seed of shuffling, window sampling and reparametrization noise."""
     max_steps: int = 0
     """Stop after this many optimizer steps in total (0: no limit; for smoke tests)."""
-    export_dtype: str = "float32"
+    export_dtype: Literal["float32", "float16"] = "float32"
     """Dtype of the weights in the exported ``weights.pt`` (``"float32"`` or ``"float16"``)."""
     progress: bool = True
     """Show a tqdm progress bar (rank 0)."""
 
     def validate(self, source: str | Path | None = None) -> None:
-        """Raise :class:`InputError` on impossible values."""
+        """Raise :class:`InputError` on impossible values (naming the config field)."""
         def bad(msg: str) -> None:
             raise InputError(source, msg)
 
-        if self.prior not in ("motion", "pose"):
-            bad(f"prior must be 'motion' or 'pose', got {self.prior!r}")
+        if self.prior not in TASKS:
+            bad(f"prior must be one of {', '.join(map(repr, TASKS))}, got {self.prior!r}")
         if self.lr_schedule not in ("constant", "cosine"):
             bad(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.export_dtype not in ("float32", "float16"):
@@ -151,158 +170,104 @@ class TrainConfig:
         if not 0.0 <= self.dropout < 1.0:
             bad(f"dropout must be in [0, 1), got {self.dropout}")
         for name in ("width", "latent", "pose_hidden", "pose_latent", "window", "windows_per_clip",
-                     "val_windows_per_clip", "pose_frame_stride", "epochs", "batch_size", "val_every"):
+                     "val_windows_per_clip", "pose_frame_stride", "epochs", "batch_size", "val_every", "log_every"):
             if getattr(self, name) < 1:
                 bad(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.val_fraction < 1.0:
             bad(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             bad(f"lr must be positive, got {self.lr}")
+        sr = self.speed_range
+        if sr is not None and not (len(sr) == 2 and 0 < sr[0] <= sr[1] and math.isfinite(sr[1])):
+            bad(f"speed_range must be null or [lo, hi] with 0 < lo <= hi, got {list(sr)}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             bad(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
 
 
-def load_config(path: str | Path | None, overrides: dict[str, Any] | None = None) -> TrainConfig:
-    """Read a YAML config (flat keys of :class:`TrainConfig`), apply ``overrides`` (None values
-    are ignored) and validate. Unknown keys and wrong types raise :class:`InputError`."""
-    raw: dict[str, Any] = {}
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(path, "config file not found")
-        try:
-            raw = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise InputError(path, f"invalid YAML: {e}") from None
-        if not isinstance(raw, dict):
-            raise InputError(path, "config must be a mapping of TrainConfig keys")
-    raw.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return config_from_dict(raw, path)
+def load_config(path: str | Path | None, overrides: dict[str, Any] | None = None,
+                sets: Sequence[str] = ()) -> TrainConfig:
+    """Read a YAML config (keys of :class:`TrainConfig`), apply ``overrides`` (None values
+    are ignored), then ``sets`` (``"key=value"`` strings), and validate. Unknown keys and wrong
+    types raise :class:`InputError` (:mod:`smartmocap.config`)."""
+    cfg = config.load(TrainConfig, path, overrides=overrides, sets=sets)
+    cfg.validate(path)
+    return cfg
 
 
 def config_from_dict(raw: dict[str, Any], source: str | Path | None = None) -> TrainConfig:
-    """Build a validated :class:`TrainConfig` from a dict, casting simple types."""
-    raw = {k: v for k, v in raw.items() if not str(k).startswith("_")}  # "_run": metadata of a run
-    known = {f.name: f for f in fields(TrainConfig)}
-    unknown = sorted(set(raw) - set(known))
-    if unknown:
-        raise InputError(source, f"unknown config key(s) {unknown}; known keys: {sorted(known)}")
-    kwargs: dict[str, Any] = {}
-    defaults = TrainConfig()
-    for k, v in raw.items():
-        if k == "speed_range":
-            ok = v is None or (isinstance(v, (list, tuple)) and len(v) == 2
-                               and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in v)
-                               and 0 < v[0] <= v[1])
-            if not ok:
-                raise InputError(source, f"config key 'speed_range' must be null or [lo, hi] with 0 < lo <= hi, got {v!r}")
-            kwargs[k] = None if v is None else [float(a) for a in v]
-            continue
-        typ = type(getattr(defaults, k))
-        ok = (isinstance(v, bool) if typ is bool else
-              isinstance(v, int) and not isinstance(v, bool) if typ is int else
-              isinstance(v, (int, float)) and not isinstance(v, bool) if typ is float else
-              isinstance(v, str))
-        if not ok:
-            raise InputError(source, f"config key {k!r} must be a {typ.__name__}, got {v!r}")
-        kwargs[k] = typ(v)
-    cfg = TrainConfig(**kwargs)
+    """A validated :class:`TrainConfig` from a dict (e.g. a checkpoint's ``config``); keys
+    starting with ``_`` (a run's metadata) are skipped."""
+    cfg = config.from_dict(TrainConfig, raw, source)
     cfg.validate(source)
     return cfg
 
 
 class NonFiniteLossError(RuntimeError):
-    """A training step produced a NaN/inf loss; names the epoch, step, batch and clips."""
+    """A training step produced a NaN/inf loss; names the epoch, step, batch and clips, and the
+    window of steps that one finiteness check covered."""
 
-    def __init__(self, epoch: int, step: int, batch: int, clips: list[int], detail: str):
-        self.epoch, self.step, self.batch, self.clips = epoch, step, batch, clips
+    def __init__(self, epoch: int, step: int, batch: int, clips: list[int], detail: str,
+                 window: tuple[int, int] | None = None):
+        self.epoch, self.step, self.batch, self.clips, self.window = epoch, step, batch, clips, window
+        checked = f"; found by the check of steps {window[0]}-{window[1]}" if window is not None else ""
         super().__init__(f"non-finite {detail} at epoch {epoch}, step {step}, batch {batch} "
-                         f"(clips {clips}); training stopped")
+                         f"(clips {clips}){checked}; training stopped")
 
 
 # ---- data -----------------------------------------------------------------------------------
 
-class PoseFrameDataset(Dataset):
-    """Individual frames' body poses. Items ``{"body_pose": (21, 3) float32, "clip": int}``."""
-
-    def __init__(self, body_poses: Sequence[np.ndarray | Tensor], stride: int = 1):
-        """``body_poses``: per clip ``(N_i, 21, 3)`` or ``(N_i, 63)`` axis-angle."""
-        chunks, clip_ids = [], []
-        for i, bp in enumerate(body_poses):
-            bp = torch.as_tensor(np.asarray(bp, dtype=np.float32)).reshape(-1, 21, 3)[::stride]
-            chunks.append(bp)
-            clip_ids.append(torch.full((bp.shape[0],), i, dtype=torch.int64))
-        self.body_pose = torch.cat(chunks) if chunks else torch.zeros(0, 21, 3)
-        self.clip = torch.cat(clip_ids) if clip_ids else torch.zeros(0, dtype=torch.int64)
-
-    @classmethod
-    def from_clips(cls, paths: Sequence[str | Path], stride: int = 1) -> "PoseFrameDataset":
-        """Body poses (``poses[:, 3:66]``) of AMASS-layout ``.npz`` clips (:func:`read_amass`)."""
-        from smartmocap.data.amass import read_amass
-
-        return cls([read_amass(p).poses[:, 3:66] for p in paths], stride)
-
-    def __len__(self) -> int:
-        return int(self.body_pose.shape[0])
-
-    def __getitem__(self, i: int) -> dict[str, Tensor | int]:
-        return {"body_pose": self.body_pose[i], "clip": int(self.clip[i])}
-
-
-def find_clips(data: str | Path) -> list[Path]:
-    """Sorted clip files under ``data`` (:func:`smartmocap.data.amass.find_clips`); raises
-    :class:`InputError` when the folder is missing or holds none."""
+def find_clips(data: str | Path | Sequence[str | Path]) -> list[Path]:
+    """Sorted clip files under the folder(s) ``data`` (:func:`smartmocap.data.amass.find_clips`);
+    raises :class:`InputError` when a folder is missing or holds none, or two clips share a name
+    (splits are by file stem)."""
     from smartmocap.data import amass
 
-    root = Path(data)
-    if not str(data):
-        raise InputError(None, "no training data given (--data FOLDER of processed .npz clips)")
-    if not root.is_dir():
-        raise InputError(root, "data folder not found")
-    paths = amass.find_clips(root)
-    if not paths:
-        raise InputError(root, "no .npz clips in the data folder")
-    return paths
+    roots = [data] if isinstance(data, (str, Path)) else list(data)
+    roots = [r for r in roots if str(r)]
+    if not roots:
+        raise InputError(None, "no training data given (config field 'data': folder(s) of processed .npz clips)")
+    paths: list[Path] = []
+    for r in roots:
+        root = Path(r)
+        if not root.is_dir():
+            raise InputError(root, "data folder not found")
+        found = amass.find_clips(root)
+        if not found:
+            raise InputError(root, "no .npz clips in the data folder")
+        paths += found
+    stems: dict[str, Path] = {}
+    for p in paths:
+        if p.stem in stems and stems[p.stem] != p:
+            raise InputError(p, f"clip name also used by {stems[p.stem]} (splits go by file name)")
+        stems[p.stem] = p
+    return sorted(paths)
 
 
 def build_datasets(cfg: TrainConfig) -> tuple[Dataset, Dataset | None, tuple[Tensor, Tensor] | None, Tensor | None]:
     """Datasets of ``cfg.data`` -> ``(train, val | None, feature stats | None, rest joints (22, 3))``.
 
-    The split is by file (``split_clips``); the motion prior's stats come from the training set.
+    The split is by file (``assign_splits``: ``val_pool``, ``test_clips``); the task of
+    ``cfg.prior`` makes the datasets and the stats (the motion prior's come from the training set).
     """
     paths = find_clips(cfg.data)
     from smartmocap.body.model import load_body_model
-    from smartmocap.data.windows import MotionWindowDataset, feature_stats, split_clips
+    from smartmocap.data.windows import assign_splits
 
-    if cfg.val_fraction > 0:
-        train_paths, val_paths = split_clips(paths, val_fraction=cfg.val_fraction, seed=cfg.split_seed)
-    else:
-        train_paths, val_paths = list(paths), []
+    split = assign_splits(paths, cfg.val_fraction, cfg.split_seed, cfg.val_pool, cfg.test_clips)
+    train_paths, val_paths = split["train"], split["val"]
     if not train_paths:
-        raise InputError(cfg.data, f"no training clips left after holding out {cfg.val_fraction:.0%}")
+        raise InputError(", ".join(cfg.data), "no training clips left after the validation and test splits "
+                         "(config fields val_fraction, val_pool, test_clips)")
     body_model = load_body_model(cfg.body_model)
     rest = body_model.rest_joints(torch.zeros(1, 10))[0, :22].float()
-    if cfg.prior == "pose":
-        train = PoseFrameDataset.from_clips(train_paths, cfg.pose_frame_stride)
-        val = PoseFrameDataset.from_clips(val_paths, cfg.pose_frame_stride) if val_paths else None
-        return train, val, None, rest
-    train = MotionWindowDataset(train_paths, body_model, window=cfg.window, windows_per_clip=cfg.windows_per_clip,
-                                generator=torch.Generator().manual_seed(cfg.seed),
-                                speed_range=None if cfg.speed_range is None else tuple(cfg.speed_range))
-    val = None
-    if val_paths:
-        val = MotionWindowDataset(val_paths, body_model, window=cfg.window, windows_per_clip=cfg.val_windows_per_clip,
-                                  generator=torch.Generator().manual_seed(cfg.seed + 7919))
-    mean, std = feature_stats(train)
-    return train, val, (torch.as_tensor(mean), torch.as_tensor(std)), rest
+    task = TASKS[cfg.prior]
+    train, val = task.datasets(cfg, train_paths, val_paths, body_model)
+    return train, val, task.data_stats(train), rest
 
 
 def build_model(cfg: TrainConfig) -> nn.Module:
     """An untrained prior of the configured kind and size."""
-    if cfg.prior == "motion":
-        return MotionVAE(MotionVAEConfig(width=cfg.width, latent=cfg.latent, frames=cfg.window,
-                                          dropout=cfg.dropout))
-    return PoseVAE(PoseVAEConfig(hidden=cfg.pose_hidden, latent=cfg.pose_latent))
+    return make_task(cfg).build_model()
 
 
 # ---- helpers of the loop ---------------------------------------------------------------------
@@ -329,69 +294,67 @@ def _resolve_device(cfg: TrainConfig, local_rank: int, distributed: bool) -> tor
     return torch.device("cpu")
 
 
-def _batch_loss(cfg: TrainConfig, model: nn.Module, batch: dict, device: torch.device, gen: torch.Generator,
-                w_kl: float, rest: Tensor | None) -> tuple[Tensor, dict[str, Tensor], Tensor]:
-    """Loss of one batch -> ``(loss, terms, input)``."""
-    if cfg.prior == "motion":
-        x = batch["x"].to(device, torch.float32, non_blocking=True)
-        if cfg.mirror:
-            x = augment.random_mirror(x, gen, augment.mirror_features)
-        xn_rec, xn, mu, logvar = model(x, gen)
-        loss, rec, kl = losses.motion_vae_loss(xn_rec, xn, mu, logvar, w_kl, cfg.rec_weight)
-        return loss, {"rec": rec, "kl": kl}, x
-    bp = batch["body_pose"].to(device, torch.float32, non_blocking=True)
-    if cfg.mirror:
-        bp = augment.random_mirror(bp, gen, augment.mirror_body_pose)
-    R_rec, mu, scale = model(bp, gen)
-    w = losses.PoseLossWeights(cfg.pose_w_rot, cfg.pose_w_jpos, cfg.pose_w_kl)
-    loss, terms = losses.pose_vae_loss(R_rec, axis_angle_to_matrix(bp), mu, scale, w, rest)
-    return loss, terms, bp
-
-
-TERMS = {"motion": ("rec", "kl"), "pose": ("rot", "jpos", "kl")}
-VAL_METRICS = {"motion": ("val_mpjpe_cm", "val_rot_deg", "val_rec"), "pose": ("val_rot_deg", "val_mpjpe_cm")}
-
-
 @torch.no_grad()
-def validate(cfg: TrainConfig, model: nn.Module, loader: DataLoader, device: torch.device,
-             rest: Tensor | None) -> dict[str, float]:
-    """Reconstruction of the encoder mean on ``loader``, summed over the process group.
-
-    Motion: MPJPE (cm, 22 joints, all frames), global orientation error (deg), normalized MSE.
-    Pose: mean geodesic error (deg, 21 joints), MPJPE (cm) of the posed joints.
-    """
+def evaluate(task: PriorTask, model: nn.Module, loader: DataLoader, device: torch.device) -> dict[str, float]:
+    """The task's validation metrics (reconstruction of the encoder mean) on ``loader``: the
+    task's per-batch sums, summed over batches and the process group, over the item count."""
     was_training = model.training
     model.eval()
-    sums = torch.zeros(3, dtype=torch.float64, device=device)  # err_a, err_b, count
-    rec_sum = torch.zeros((), dtype=torch.float64, device=device)
+    sums = torch.zeros(len(task.metric_names) + 1, dtype=torch.float64, device=device)  # metrics..., count
     for batch in loader:
-        if cfg.prior == "motion":
-            x = batch["x"].to(device, torch.float32)
-            mu, _ = model.encode_normalized(model.normalize(x))
-            xn_rec = model.decode_normalized(mu)
-            pos_cm, rot_deg = losses.motion_errors(model.denormalize(xn_rec), x)
-            rec_sum += ((xn_rec - model.normalize(x)) ** 2).mean((-1, -2)).sum().double()
-            sums += torch.stack([pos_cm.mean((-1, -2)).sum(), rot_deg.mean((-1, -2)).sum(),
-                                 torch.tensor(float(x.shape[0]), device=device)]).double()
-        else:
-            bp = batch["body_pose"].to(device, torch.float32)
-            R_rec = model.decode_matrot(model.encode(bp).loc)
-            rot_deg = losses.pose_errors_deg(R_rec, bp).mean(-1)
-            if rest is not None:
-                j_rec = losses.pose_joints(R_rec, rest)
-                j_true = losses.pose_joints(axis_angle_to_matrix(bp), rest)
-                pos_cm = ((j_rec - j_true).norm(dim=-1) * 100.0).mean(-1)
-            else:
-                pos_cm = torch.full_like(rot_deg, float("nan"))
-            sums += torch.stack([rot_deg.sum(), pos_cm.sum(), torch.tensor(float(bp.shape[0]), device=device)]).double()
+        sums += task.eval_sums(model, batch, device)
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         torch.distributed.all_reduce(sums)
-        torch.distributed.all_reduce(rec_sum)
     model.train(was_training)
-    n = max(float(sums[2]), 1.0)
-    if cfg.prior == "motion":
-        return {"val_mpjpe_cm": float(sums[0]) / n, "val_rot_deg": float(sums[1]) / n, "val_rec": float(rec_sum) / n}
-    return {"val_rot_deg": float(sums[0]) / n, "val_mpjpe_cm": float(sums[1]) / n}
+    *totals, n = sums.tolist()
+    return {name: s / max(n, 1.0) for name, s in zip(task.metric_names, totals)}
+
+
+class _StepWindow:
+    """The steps since the last finiteness check: their losses on the device (written without a
+    host sync) and their ``(step, batch index, batch)``, so that a failed check can name and save
+    the first bad step."""
+
+    def __init__(self, size: int, device: torch.device):
+        self.loss = torch.zeros(size, dtype=torch.float32, device=device)  # (log_every,)
+        self.items: list[tuple[int, int, dict]] = []
+
+    def record(self, loss: Tensor, step: int, batch_index: int, batch: dict) -> None:
+        self.loss[len(self.items)] = loss.detach()  # a device copy, no sync
+        self.items.append((step, batch_index, batch))
+
+    def first_nonfinite(self, distributed: bool) -> tuple[bool, int | None]:
+        """One host sync: ``(any process saw NaN/inf, index of this process's first bad step)``."""
+        bad = ~torch.isfinite(self.loss[: len(self.items)])
+        flag = bad.any().to(torch.int32)
+        if distributed:
+            torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        if not bool(flag):
+            return False, None
+        idx = torch.nonzero(bad).flatten().tolist()
+        return True, (idx[0] if idx else None)
+
+    def reset(self) -> None:
+        self.items = []
+
+
+def _stop_nonfinite(window: _StepWindow, first: int | None, epoch: int, rank: int, run_dir: Path) -> None:
+    """Raise :class:`NonFiniteLossError` for the window's first bad step (rank 0 saves its batch)."""
+    span = (window.items[0][0], window.items[-1][0])
+    if first is None:  # another process's loss
+        step, i, _ = window.items[0]
+        raise NonFiniteLossError(epoch, step, i, [], "loss on another process", span)
+    step, i, batch = window.items[first]
+    value = float(window.loss[first])
+    clips = [int(c) for c in torch.as_tensor(batch["clip"]).flatten().tolist()] if "clip" in batch else []
+    bad_input = any(torch.is_tensor(v) and v.is_floating_point() and not bool(torch.isfinite(v).all())
+                    for v in batch.values())
+    if rank == 0:
+        save_checkpoint(run_dir / "nonfinite_batch.pt", {"batch": dict(batch), "epoch": epoch, "step": step,
+                                                         "batch_index": i, "loss": value, "clips": clips,
+                                                         "window_steps": list(span)})
+    detail = f"loss ({value})" + (" from NaN/inf in the input batch" if bad_input else "")
+    raise NonFiniteLossError(epoch, step, i, clips, detail, span)
 
 
 def _read_log(path: Path) -> list[dict[str, str]]:
@@ -450,7 +413,7 @@ def prepare_run_dir(out: str | Path, overwrite: bool, resume: bool) -> Path:
     if existing and not resume:
         if not overwrite:
             raise InputError(out, f"already holds a training run ({', '.join(existing)}); "
-                             "pass --overwrite to replace it or --resume to continue it")
+                             "train with overwrite to replace it, or resume from its last.pt to continue it")
         for f in existing:
             (out / f).unlink()
     out.mkdir(parents=True, exist_ok=True)
@@ -465,7 +428,7 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
     """Train a prior; returns the run directory.
 
     ``datasets`` (train, val) replace ``cfg.data`` (tests, custom data); then ``stats`` (motion
-    feature mean/std, 198 values each; computed with ``windows.feature_stats`` when None) and
+    feature mean/std, 198 values each; computed from the training set when None) and
     ``rest_joints (22, 3)`` (pose prior joint term; off when None) come with them.
     ``resume``: a ``last.pt`` to continue from (its model, optimizer, stats, epoch and step).
     """
@@ -479,7 +442,8 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         torch.set_num_threads(cfg.num_threads)
 
     ckpt = load_checkpoint(resume) if resume is not None else None
-    if ckpt is not None and ckpt["kind"] != ("motion_vae" if cfg.prior == "motion" else "pose_vae"):
+    task_cls = TASKS[cfg.prior]
+    if ckpt is not None and ckpt["kind"] != task_cls.checkpoint_kind:
         raise InputError(resume, f"checkpoint holds a {ckpt['kind']} but the config trains the {cfg.prior} prior")
     run_dir = Path(cfg.out)
     if rank == 0:
@@ -491,18 +455,16 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         stats = stats if stats is not None else data_stats
     else:
         train_set, val_set = datasets
-        if stats is None and cfg.prior == "motion" and ckpt is None:
-            from smartmocap.data.windows import feature_stats
-
-            mean, std = feature_stats(train_set)
-            stats = (torch.as_tensor(mean), torch.as_tensor(std))
+        if stats is None and ckpt is None:
+            stats = task_cls.data_stats(train_set)
     if len(train_set) < cfg.batch_size * world:
-        raise InputError(cfg.data or None, f"{len(train_set)} training items are fewer than one batch "
-                         f"({cfg.batch_size} x {world} processes)")
+        raise InputError(", ".join(cfg.data) or None, f"{len(train_set)} training items are fewer than one batch "
+                         f"(batch_size {cfg.batch_size} x {world} processes)")
 
+    task = make_task(cfg, stats=stats, rest_joints=rest_joints).to(device)
     with torch.random.fork_rng(devices=[]):  # seeded initialization, global RNG untouched
         torch.manual_seed(cfg.seed)
-        model = build_model(cfg)
+        model = task.build_model()
     start_epoch, step, best_val = 0, 0, math.inf
     if ckpt is not None:
         if ckpt["model_config"] != model.model_config():
@@ -510,12 +472,7 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
                              f"{model.model_config()}")
         model.load_state_dict(ckpt["model_state"])
         start_epoch, step, best_val = int(ckpt["epoch"]), int(ckpt["step"]), float(ckpt["best_val"])
-    elif cfg.prior == "motion":
-        if stats is None:
-            raise ValueError("the motion prior needs feature stats")
-        model.set_stats(*stats)
     model.to(device)
-    rest = rest_joints.to(device) if rest_joints is not None else None
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=(cfg.beta1, cfg.beta2),
                                   weight_decay=cfg.weight_decay)
     if ckpt is not None and ckpt.get("optimizer_state") is not None:
@@ -542,12 +499,12 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
     total_steps = cfg.epochs * steps_per_epoch
 
     log_csv, columns = run_dir / "log.csv", ["epoch", "step", "lr", "w_kl", "train_loss"]
-    columns += [f"train_{t}" for t in TERMS[cfg.prior]] + list(VAL_METRICS[cfg.prior]) + ["epoch_time_s"]
-    resolved = dataclasses.asdict(cfg)
+    columns += [f"train_{t}" for t in task.terms] + list(task.metric_names) + ["epoch_time_s"]
+    resolved = config.to_dict(cfg)
     if rank == 0:
         meta = {"world_size": world, "resumed_from": str(resume) if resume else None,
                 "steps_per_epoch": steps_per_epoch, "torch": str(torch.__version__)}
-        (run_dir / "config.yaml").write_text(yaml.safe_dump({**resolved, "_run": meta}, sort_keys=False))
+        config.dump(cfg, run_dir / "config.yaml", extra={"_run": meta})
 
     pbar = None
     if rank == 0 and cfg.progress:
@@ -556,6 +513,7 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         pbar = tqdm(total=total_steps, initial=min(step, total_steps), desc=f"train {cfg.prior} prior",
                     unit="step", dynamic_ncols=True, mininterval=2.0)
     metrics: dict[str, float] = {}
+    window = _StepWindow(cfg.log_every, device)
     try:
         for epoch in range(start_epoch, cfg.epochs):
             sampler.set_epoch(epoch)
@@ -564,24 +522,16 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
             gen = torch.Generator(device=device).manual_seed(cfg.seed * 1_000_003 + epoch * 1009 + rank)
             ddp_model.train()
             t0 = time.time()
-            sums = torch.zeros(1 + len(TERMS[cfg.prior]), dtype=torch.float64)
+            sums = torch.zeros(1 + len(task.terms), dtype=torch.float64, device=device)  # loss, terms...
             n_batches, stopped = 0, False
             lr, w_kl = cfg.lr, 0.0
             for i, batch in enumerate(loader):
                 lr = learning_rate(cfg, step, total_steps)
                 for g in optimizer.param_groups:
                     g["lr"] = lr
-                w_kl = losses.kl_weight(epoch + i / steps_per_epoch, cfg.kl_cycle_epochs,
-                                        cfg.kl_ramp_epochs, cfg.kl_max) if cfg.prior == "motion" else cfg.pose_w_kl
-                loss, terms, inp = _batch_loss(cfg, ddp_model, batch, device, gen, w_kl, rest)
-                if not bool(torch.isfinite(loss)):
-                    clips = [int(c) for c in torch.as_tensor(batch["clip"]).tolist()] if "clip" in batch else []
-                    bad_input = not bool(torch.isfinite(inp).all())
-                    if rank == 0:
-                        save_checkpoint(run_dir / "nonfinite_batch.pt", {"batch": {k: v for k, v in batch.items()},
-                                                                         "epoch": epoch, "step": step, "batch_index": i})
-                    detail = f"loss ({loss.item()})" + (" from NaN/inf in the input batch" if bad_input else "")
-                    raise NonFiniteLossError(epoch, step, i, clips, detail)
+                w_kl = task.kl_weight(epoch + i / steps_per_epoch)
+                loss, terms = task.loss(ddp_model, batch, device, gen, w_kl)
+                window.record(loss, step, i, batch)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 if cfg.grad_clip > 0:
@@ -589,32 +539,42 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
                 optimizer.step()
                 step += 1
                 n_batches += 1
-                sums += torch.tensor([loss.item()] + [terms[t].item() for t in TERMS[cfg.prior]], dtype=torch.float64)
+                sums += torch.stack([loss.detach()] + [terms[t].detach() for t in task.terms]).double()
                 if pbar is not None:
                     pbar.update(1)
-                    if step % 10 == 0:
-                        pbar.set_postfix(epoch=epoch, loss=f"{float(loss):.4f}", w_kl=f"{w_kl:.2f}", refresh=False)
+                if step % cfg.log_every == 0:  # the only host syncs of the step loop
+                    bad, first = window.first_nonfinite(distributed)
+                    if bad:
+                        _stop_nonfinite(window, first, epoch, rank, run_dir)
+                    window.reset()
+                    if pbar is not None:
+                        pbar.set_postfix(epoch=epoch, loss=f"{float(sums[0]) / n_batches:.4f}", w_kl=f"{w_kl:.2f}",
+                                         refresh=False)
                 if cfg.max_steps and step >= cfg.max_steps:
                     stopped = i + 1 < steps_per_epoch
                     break
+            bad, first = window.first_nonfinite(distributed)  # the epoch's last steps
+            if bad:
+                _stop_nonfinite(window, first, epoch, rank, run_dir)
+            window.reset()
             if distributed:
-                t = torch.cat([sums, torch.tensor([float(n_batches)], dtype=torch.float64)]).to(device)
+                t = torch.cat([sums, torch.tensor([float(n_batches)], dtype=torch.float64, device=device)])
                 torch.distributed.all_reduce(t)
-                sums, n_batches = t[:-1].cpu() / world, int(t[-1].item()) // world
+                sums, n_batches = t[:-1] / world, int(t[-1].item()) // world
             means = (sums / max(n_batches, 1)).tolist()
             done_epochs = epoch if stopped else epoch + 1
             last = (done_epochs >= cfg.epochs) or bool(cfg.max_steps and step >= cfg.max_steps)
             val_metrics: dict[str, float] = {}
             if val_loader is not None and (((epoch + 1) % cfg.val_every == 0 and not stopped) or last):
-                val_metrics = validate(cfg, model, val_loader, device, rest)
+                val_metrics = evaluate(task, model, val_loader, device)
                 metrics = val_metrics
             if rank == 0:
                 row = {"epoch": epoch + 1, "step": step, "lr": f"{lr:.3g}", "w_kl": f"{w_kl:.4g}",
                        "train_loss": f"{means[0]:.6g}", "epoch_time_s": f"{time.time() - t0:.1f}"}
-                row.update({f"train_{t}": f"{m:.6g}" for t, m in zip(TERMS[cfg.prior], means[1:])})
+                row.update({f"train_{t}": f"{m:.6g}" for t, m in zip(task.terms, means[1:])})
                 row.update({k: f"{v:.5g}" for k, v in val_metrics.items()})
                 _append_log(log_csv, columns, row)
-                key = VAL_METRICS[cfg.prior][0]
+                key = task.metric_names[0]
                 improved = key in val_metrics and val_metrics[key] < best_val
                 if improved:
                     best_val = val_metrics[key]

@@ -10,7 +10,7 @@ rotation about the world Z axis by the walking heading.
 - :func:`load_amass_motion`: an AMASS-layout ``.npz`` read by :func:`smartmocap.data.amass.read_amass`
   and resampled (slerp) by :func:`smartmocap.data.amass.resample_clip` to the scene's frame rate.
 - :func:`ground_motion`: puts the feet on z = 0 using the body model's mesh.
-- :func:`canonicalize_motion_params`: expresses the motion in the DESIGN.md ground frame.
+- :func:`canonicalize_motion_params`: expresses the motion in the ground frame of docs/FORMATS.md.
 
 Rotations go through :mod:`smartmocap.geometry.rotations` (torch float64, converted at the edges).
 """
@@ -214,7 +214,7 @@ def ground_motion(motion: Motion, body_model, per_frame: bool) -> Motion:
 
 
 def canonicalize_motion_params(motion: Motion, body_model) -> tuple[Motion, np.ndarray, np.ndarray]:
-    """Express the motion in the ground frame of its first frame (DESIGN.md world).
+    """Express the motion in the ground frame of its first frame (docs/FORMATS.md section 1.2).
 
     Returns ``(motion_can, R (3, 3), t (3,))`` with ``x_can = R @ x_w + t``: origin under frame
     0's pelvis, its forward on +Y. SMPL rotates about the pelvis, so the translation maps as

@@ -6,10 +6,11 @@ Layout of ``<out>/``::
     keypoints/<cam>/*.json       # OpenPose JSON: the subject, then the distractor if any
     images/<cam>/*.png           # only with ``images=True``: the body rendered per camera
     gt.npz                       # the truth, in the result.npz schema plus the extras below
-    synth_config.yaml            # the resolved configuration that produced the folder
+    synth_config.yaml            # the resolved SynthConfig that produced the folder (loads back
+                                 # as a config: ``smartmocap synth --config``), facts under ``_scene``
 
 ``gt.npz`` holds every ``result.npz`` key (SMPL parameters, joints, keypoints3d in the scene's
-keypoint format, per-frame camera poses, moving flags, frame ids, fps) in the DESIGN.md world
+keypoint format, per-frame camera poses, moving flags, frame ids, fps) in the world of docs/FORMATS.md
 (ground frame of the subject's first frame), ``kp2d_obs`` (what was written), and:
 ``kp2d_clean (C, T, K, 2)`` noiseless projections (NaN where the body has no counterpart),
 ``visible (C, T, K)`` in front of the camera, inside the image and not on the far side of the
@@ -26,19 +27,25 @@ files and changing e.g. the noise level leaves the cameras unchanged.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
-from smartmocap import __version__
+from smartmocap import __version__, config
 from smartmocap.errors import InputError
-from smartmocap.io.formats import get_format
 from smartmocap.geometry.cameras import project, world_to_camera
-from smartmocap.synth.motion import (Motion, builtin_motion, canonicalize_motion_params,
-                                     ground_motion, load_amass_motion, motion_tensors, pose_body)
+from smartmocap.io.formats import get_format
+from smartmocap.synth.motion import (
+    Motion,
+    builtin_motion,
+    canonicalize_motion_params,
+    ground_motion,
+    load_amass_motion,
+    motion_tensors,
+    pose_body,
+)
 from smartmocap.synth.noise import Detections, NoiseConfig, detector_noise, face_hidden, image_mask
 from smartmocap.synth.rigs import RIGS, Rig, make_rig
 
@@ -98,7 +105,7 @@ class SceneSummary:
 
 # ---------------------------------------------------------------------------------------------
 def validate_config(cfg: SynthConfig) -> None:
-    """InputError for any bad setting, before any work."""
+    """InputError for any bad setting (naming the config field), before any work."""
     if cfg.rig not in RIGS:
         raise InputError(None, f"unknown rig {cfg.rig!r}; known rigs: {', '.join(RIGS)}")
     try:
@@ -106,15 +113,15 @@ def validate_config(cfg: SynthConfig) -> None:
     except ValueError as e:
         raise InputError(None, str(e)) from None
     if int(cfg.frames) < 1:
-        raise InputError(None, f"--frames must be >= 1, got {cfg.frames}")
+        raise InputError(None, f"frames must be >= 1, got {cfg.frames}")
     if not (np.isfinite(cfg.fps) and cfg.fps > 0):
-        raise InputError(None, f"--fps must be positive, got {cfg.fps}")
+        raise InputError(None, f"fps must be positive, got {cfg.fps}")
     if cfg.rig == "static-ring" and int(cfg.num_cameras) < 1:
-        raise InputError(None, f"--cameras must be >= 1, got {cfg.num_cameras}")
+        raise InputError(None, f"num_cameras must be >= 1, got {cfg.num_cameras}")
     try:
         NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers).validate()
     except ValueError as e:
-        raise InputError(None, str(e).replace("noise_px", "--noise-px")) from None
+        raise InputError(None, str(e)) from None
     if cfg.motion is not None and not Path(cfg.motion).is_file():
         raise InputError(cfg.motion, "motion file not found")
     out = Path(cfg.out)
@@ -123,7 +130,7 @@ def validate_config(cfg: SynthConfig) -> None:
     if not cfg.overwrite:
         for name in ("cameras.yaml", "gt.npz", "synth_config.yaml", "keypoints", "images"):
             if (out / name).exists():
-                raise InputError(out / name, "already exists; pass --overwrite to replace the scene")
+                raise InputError(out / name, "already exists (set overwrite to replace the scene)")
 
 
 def _load_motion(cfg: SynthConfig, body_model, rng: np.random.Generator) -> tuple[Motion, str]:
@@ -315,14 +322,11 @@ def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
             bodies.append(pose_body(body_model, distractor_motion, return_vertices=True).vertices.double().numpy())
         _render_images(out, rig, bodies, body_model.faces.cpu().numpy(), frame_ids, progress)
 
-    resolved = asdict(cfg)
-    resolved.update({
-        "keypoint_format": fmt.name, "frames": T, "fps": float(motion.fps), "motion_source": source,
-        "cameras": [{"name": n, "moving": bool(m), "image_size": [int(v) for v in s]}
-                    for n, m, s in zip(rig.names, rig.moving, rig.image_size)],
-        "smartmocap_version": __version__,
-    })
-    (out / "synth_config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False), encoding="utf-8")
+    resolved = replace(cfg, keypoint_format=fmt.name, frames=T, fps=float(motion.fps))
+    facts = {"motion_source": source, "smartmocap_version": __version__,
+             "cameras": [{"name": n, "moving": bool(m), "image_size": [int(v) for v in s]}
+                         for n, m, s in zip(rig.names, rig.moving, rig.image_size)]}
+    config.dump(resolved, out / "synth_config.yaml", extra={"_scene": facts})
 
     kept = det.kp2d_obs[..., 2] > 0
     return SceneSummary(out=out, num_frames=T, camera_names=list(rig.names), moving=[bool(m) for m in rig.moving],
