@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from smartmocap.data.bvh import (Bvh, bvh_positions, local_transforms, motion_from_rotations, read_bvh,
-                                 write_bvh)
+from smartmocap.data.bvh import Bvh, bvh_positions, local_transforms, motion_from_rotations, read_bvh, write_bvh
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 

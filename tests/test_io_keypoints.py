@@ -6,7 +6,10 @@ import pytest
 from smartmocap.errors import InputError
 from smartmocap.io.formats import FORMATS
 from smartmocap.io.keypoints import (
-    frame_id_from_name, read_keypoint_folder, read_openpose_json, write_openpose_json,
+    frame_id_from_name,
+    read_keypoint_folder,
+    read_openpose_json,
+    write_openpose_json,
 )
 
 

@@ -11,8 +11,15 @@ import torch
 from smartmocap.data.amass import AmassClip, resample_clip
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
-from smartmocap.synth.motion import (Motion, builtin_motion, canonicalize_motion_params, ground_motion,
-                                     load_amass_motion, motion_from_clip, pose_body)
+from smartmocap.synth.motion import (
+    Motion,
+    builtin_motion,
+    canonicalize_motion_params,
+    ground_motion,
+    load_amass_motion,
+    motion_from_clip,
+    pose_body,
+)
 from smartmocap.synth.noise import NoiseConfig, detector_noise, image_mask
 from smartmocap.synth.rigs import RIGS, low_pass, make_rig, smooth_noise
 

@@ -364,3 +364,14 @@ def test_mirror_augmentation():
     bpm = mirror_body_pose(bp)
     Rb = rot.axis_angle_to_matrix(bp)
     assert torch.allclose(rot.axis_angle_to_matrix(bpm), (M @ Rb @ M)[..., [p - 1 for p in perm[1:]], :, :], atol=1e-5)
+
+
+def test_oversample_repeats_matching_clips_and_validates():
+    from smartmocap.priors.train import TrainConfig, oversample
+
+    paths = [Path("d1/dataset-1_walk_001.npz"), Path("d2/dataset-2_run_normal_004.npz")]
+    out = oversample(paths, {"dataset-1_*": 3})
+    assert out.count(paths[0]) == 3 and out.count(paths[1]) == 1
+    assert oversample(paths, {}) == paths
+    with pytest.raises(InputError, match="oversample factors must be >= 1"):
+        TrainConfig(oversample={"dataset-1_*": 0}).validate()

@@ -102,7 +102,7 @@ def _left_joints(f: np.ndarray) -> dict[str, np.ndarray]:
     p = _p(f)
     H = p["height"]
     leg, torso, arm = p["leg_length"], p["torso_length"], p["arm_length"]
-    sw, hw, foot, head = p["shoulder_width"], p["hip_width"], p["foot_length"], p["head_size"]
+    sw, hw, foot = p["shoulder_width"], p["hip_width"], p["foot_length"]
     y0 = FLOOR_Y
     hip_y = y0 + 0.500 * H * leg  # hip joint centres (Drillis: trochanter 0.530 H)
 
@@ -270,7 +270,7 @@ def _tube(stations: list[_Station], segs: list[int], n_around: int, ref_u: np.nd
     # skinning weights along the arc length
     W = np.tile(_onehot(pre_owner), (len(verts), 1))
     joint_keys = [(k, st) for k, st in zip(range(len(stations)), stations) if st.joint is not None]
-    for n, (ki, st) in enumerate(joint_keys):
+    for ki, st in joint_keys:
         r_local = min(st.a, st.b)
         width = blend * r_local
         neigh = [abs(s_key[ki] - s_key[kj]) for kj, _ in joint_keys if kj != ki] or [np.inf]

@@ -91,7 +91,7 @@ def read_calib_toml(path: str | Path) -> dict[str, CameraSpec]:
             continue
         name = str(table.get("name", section))
 
-        def fail(problem: str, name=name):
+        def fail(problem: str, name=name, section=section):
             raise InputError(path, f"camera {name!r} ([{section}]): {problem}")
 
         for key in ("size", "matrix"):

@@ -70,8 +70,11 @@ def _frame_axis(ids_per_camera: list[np.ndarray]) -> np.ndarray:
     return np.arange(ids[0], ids[-1] + 1, step, dtype=np.int64)
 
 
-def load_sequence(root: str | Path, tracking: TrackingConfig = TrackingConfig(), progress: bool = False) -> Sequence:
-    """Load and validate ``root``; every problem is an InputError naming the file, before any work."""
+def load_sequence(root: str | Path, tracking: TrackingConfig | None = None, progress: bool = False) -> Sequence:
+    """Load and validate ``root``; every problem is an InputError naming the file, before any work.
+
+    ``tracking``: subject-tracking settings (default :class:`TrackingConfig`)."""
+    tracking = TrackingConfig() if tracking is None else tracking
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "sequence folder does not exist")

@@ -110,12 +110,13 @@ class MotionTask:
 
         train = MotionWindowDataset(train_paths, body_model, window=cfg.window, windows_per_clip=cfg.windows_per_clip,
                                     generator=torch.Generator().manual_seed(cfg.seed),
-                                    speed_range=None if cfg.speed_range is None else tuple(cfg.speed_range))
+                                    speed_range=None if cfg.speed_range is None else tuple(cfg.speed_range),
+                                    refloor=cfg.refloor)
         val = None
         if val_paths:
             val = MotionWindowDataset(val_paths, body_model, window=cfg.window,
                                       windows_per_clip=cfg.val_windows_per_clip,
-                                      generator=torch.Generator().manual_seed(cfg.seed + 7919))
+                                      generator=torch.Generator().manual_seed(cfg.seed + 7919), refloor=cfg.refloor)
         return train, val
 
     @staticmethod

@@ -85,6 +85,9 @@ class TrainConfig:
     val_pool: list[str] = field(default_factory=lambda: ["*"])
     """Glob patterns (clip file stems) of the clips the validation split is drawn from
     (``val_fraction`` of them); clips outside the pool all train (data/windows.py ``assign_splits``)."""
+    oversample: dict[str, int] = field(default_factory=dict)
+    """Training clips whose stem matches a pattern are used this many times per epoch (e.g.
+    ``{"dataset-1_*": 6}``: the 138 dataset-1 clips weigh as ~830 among dataset-2's 2700)."""
     test_clips: list[str] = field(default_factory=list)
     """Glob patterns (clip file stems) of a test split: never trained or validated on
     (e.g. ``dataset-2_*_00[123]``, the Bandai-Namco dataset-2 test takes)."""
@@ -99,6 +102,9 @@ class TrainConfig:
     dropout: float = 0.0
     """Motion prior: dropout on the encoder's flattened output and the decoder's first layer
     (paper: 0; parameter-free, the checkpoint layout is unchanged)."""
+    refloor: bool = True
+    """Motion prior: put the mean-shape body's floor at z = 0 in every training window
+    (``MotionWindowDataset(refloor=...)``); weights trained before this existed used False."""
     speed_range: list[float] | None = None
     """Augment (motion prior): play each training window at a random speed in ``[lo, hi]``
     (log-uniform; data/windows.py); ``None`` keeps the clips' own speed."""
@@ -173,6 +179,9 @@ class TrainConfig:
                      "val_windows_per_clip", "pose_frame_stride", "epochs", "batch_size", "val_every", "log_every"):
             if getattr(self, name) < 1:
                 bad(f"{name} must be >= 1, got {getattr(self, name)}")
+        bad_factors = {k: v for k, v in self.oversample.items() if int(v) < 1}
+        if bad_factors:
+            bad(f"oversample factors must be >= 1, got {bad_factors}")
         if not 0.0 <= self.val_fraction < 1.0:
             bad(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
@@ -243,6 +252,19 @@ def find_clips(data: str | Path | Sequence[str | Path]) -> list[Path]:
     return sorted(paths)
 
 
+def oversample(paths: Sequence[Path], factors: dict[str, int]) -> list[Path]:
+    """Each training clip repeated ``factors[pattern]`` times when its stem matches ``pattern``
+    (the first matching pattern counts; others once), so a small data set mixed into a large one
+    is seen as often as wanted. A repeated clip draws its own random windows."""
+    from smartmocap.data.windows import matches
+
+    out: list[Path] = []
+    for p in paths:
+        k = next((int(f) for pat, f in factors.items() if matches(p, [pat])), 1)
+        out += [Path(p)] * k
+    return out
+
+
 def build_datasets(cfg: TrainConfig) -> tuple[Dataset, Dataset | None, tuple[Tensor, Tensor] | None, Tensor | None]:
     """Datasets of ``cfg.data`` -> ``(train, val | None, feature stats | None, rest joints (22, 3))``.
 
@@ -258,6 +280,7 @@ def build_datasets(cfg: TrainConfig) -> tuple[Dataset, Dataset | None, tuple[Ten
     if not train_paths:
         raise InputError(", ".join(cfg.data), "no training clips left after the validation and test splits "
                          "(config fields val_fraction, val_pool, test_clips)")
+    train_paths = oversample(train_paths, cfg.oversample)
     body_model = load_body_model(cfg.body_model)
     rest = body_model.rest_joints(torch.zeros(1, 10))[0, :22].float()
     task = TASKS[cfg.prior]
