@@ -1,6 +1,9 @@
+from pathlib import Path
+
 import pytest
 import torch
 
+import smartmocap
 from smartmocap.errors import InputError
 from smartmocap.geometry.motion import flatten_features
 from smartmocap.priors import MotionVAE, MotionVAEConfig
@@ -135,3 +138,37 @@ def test_dropout_keeps_the_checkpoint_layout_and_is_off_in_eval():
     assert torch.equal(drop.decode(z), plain.eval().decode(z))
     drop.train()
     assert not torch.equal(drop.dec(z), plain.dec(z))  # active while training
+
+
+def test_shipped_priors_load_and_state_their_training_split():
+    """The shipped weights ship with the package (a missing file fails) and carry the config
+    they were trained with: dataset-2's test takes excluded, windows re-floored."""
+    from smartmocap.priors import load_default_motion_prior, load_default_pose_prior
+    from smartmocap.priors.checkpoint import load_checkpoint
+    from smartmocap.priors.energy import DEFAULT_ENERGY, motion_energy
+
+    motion, pose = load_default_motion_prior(), load_default_pose_prior()
+    assert (motion.cfg.width, motion.cfg.latent) == (256, 256)
+    assert pose(torch.zeros(2, 21, 3))[0].shape == (2, 21, 3, 3)
+    cfg = load_checkpoint(Path(smartmocap.__file__).parent / "assets" / "motion_prior_cpu.pt")["config"]
+    assert cfg["test_clips"] == ["dataset-2_*_00[123]"] and cfg["val_pool"] == ["dataset-1_*"]
+    assert cfg.get("refloor", True) is True
+    x = motion.decode(torch.zeros(3, 256))  # (3, 25, 22, 9): a standing motion
+    e = motion_energy(x, motion, DEFAULT_ENERGY)
+    assert e.shape == (3,) and torch.isfinite(e).all()
+
+
+def test_encoder_logvar_is_clamped_so_one_odd_window_cannot_explode_training():
+    from smartmocap.priors.motion_vae import LOGVAR_MAX, LOGVAR_MIN
+
+    torch.manual_seed(0)
+    vae = MotionVAE(MotionVAEConfig(width=8, latent=4))
+    with torch.no_grad():
+        vae.enc.logvar.bias.copy_(torch.tensor([40.0, -40.0, 0.5, -0.5]))
+        vae.enc.logvar.weight.zero_()
+    _, logvar = vae.encode_normalized(torch.randn(3, 25, 198))
+    assert torch.allclose(logvar[:, 0], torch.full((3,), LOGVAR_MAX))
+    assert torch.allclose(logvar[:, 1], torch.full((3,), LOGVAR_MIN))
+    assert torch.allclose(logvar[:, 2:], torch.tensor([0.5, -0.5]).expand(3, 2))  # unchanged inside the range
+    xn_rec, xn, mu, lv = vae(torch.randn(3, 25, 22, 9), torch.Generator().manual_seed(0))
+    assert torch.isfinite(xn_rec).all() and float(xn_rec.detach().abs().max()) < 1e4

@@ -1,29 +1,34 @@
-# Small motion prior that trains on the bundled Bandai-Namco clips (~140 training clips after the
-# 80/20 split) on 2 CPU cores in well under an hour. Same architecture, loss and 20-epoch cyclic
-# KL annealing as the paper (configs/prior/paper.yaml), but:
-# - D = L = 256 instead of 1024 (7.3 M parameters; the shipped weights are stored as float16, 14.6 MB);
-# - windows_per_clip: 64 random windows per clip per epoch instead of 1 (one window per clip
-#   gives only ~5 steps per epoch on 140 clips), so an "epoch" here is ~140 steps of 64 windows;
-# - AdamW lr 1e-3 with warmup and cosine decay (lr 3e-5 is far too slow for a short CPU run);
-# - kl_max 0.001: the paper's eq. 2 writes the reconstruction as a squared norm (a sum over the
-#   25 x 198 features), i.e. this project's 5 * MSE with the KL weight divided by ~1000; on 138
-#   clips the KL weight is what limits held-out reconstruction (measured, validation MPJPE after
-#   10 epochs with mirroring: 6.3 cm with kl_max 0.25, 5.7 cm with 0.05, 5.3 cm with 0.001; at
-#   epoch 10 of a 40-epoch schedule kl_max 1 gave 10.0 cm);
-# - mirror: left-right mirrored windows, doubling the data (10-epoch runs: 7.1 cm without, 6.3 cm with);
-# - speed_range [0.7, 1.4]: each window plays its clip 0.7-1.4x as fast (6.3 -> 5.95 cm at kl_max 0.25);
-#   dropout 0.3 did not help (6.2 cm at kl_max 0.001 with speed), so it stays off;
-# - 20 epochs (~140 steps each, ~17 min on 2 cores): one full 20-epoch annealing cycle (ramp to
-#   kl_max over 10 epochs, hold 10). With kl_max 0.001 and both augmentations, 20 epochs reach
-#   4.38 cm against 5.04 cm after 10 (with kl_max 0.25 and mirroring only, longer training
-#   overfit: 40 epochs gave 6.97 cm against 6.27 cm after 10).
+# The shipped motion prior (smartmocap/assets/motion_prior_cpu.pt): a small CPU configuration of
+# the paper's architecture and loss, trained on both Bandai-Namco datasets (import them with
+# `python scripts/import_bandai.py --repo CLONE --out data/`, see README "Priors").
+# Where it departs from the paper (configs/prior/paper.yaml) and why, measured with
+# benchmarks/priors.py (figures in benchmarks/RESULTS.md):
+# - D = L = 256 instead of 1024 (7.3 M parameters; weights stored as float16, 14.7 MB);
+# - kl_max 0.1 (5 * MSE + w_kl * KL with KL averaged over latent dims). Measured after 10 epochs
+#   on the same data: kl_max 1 (the paper's weight) reconstructs dataset-1 held-out motion to
+#   10.3 cm and ranks corruptions no better; 0.1 gives 7.6 cm (5.8 cm with oversampling), 0.03
+#   5.2 cm with oversampling and about the same ranking; the first shipped prior (0.001) was an
+#   autoencoder whose ||mu||^2 did not rank implausible motion above real;
+# - the 20-epoch cyclic annealing of the paper (ramp 10, hold 10) over epochs of 8 random windows
+#   per clip (one window per clip and epoch, the paper's, gives ~45 steps per epoch here);
+# - splits by file: dataset-2 takes 001-003 are a test split never trained on; the validation
+#   split is dataset-1's earlier 34 held-out clips (val_pool), everything else trains;
+# - oversample dataset-1 x6: its 138 training clips (dances, fights: harder motion) are 5 % of
+#   the clips; without it their held-out reconstruction fell from 5.8 to 7.6 cm (kl_max 0.1);
+# - AdamW lr 1e-3 with warmup and cosine decay, left-right mirroring, speed (time-warp)
+#   augmentation 0.7-1.4x; ~26 min on 2 CPU cores.
 prior: motion
+data: [data/bandai_processed, data/bandai2_processed]
+val_pool: ["dataset-1_*"]
+test_clips: ["dataset-2_*_00[123]"]
+oversample: {"dataset-1_*": 6}
+refloor: true
 width: 256
 latent: 256
 window: 25
 val_fraction: 0.2
 split_seed: 0
-windows_per_clip: 64
+windows_per_clip: 8
 val_windows_per_clip: 16
 mirror: true
 speed_range: [0.7, 1.4]
@@ -36,10 +41,10 @@ warmup_steps: 200
 weight_decay: 0.01
 grad_clip: 1.0
 rec_weight: 5.0
-kl_max: 0.001
+kl_max: 0.1
 kl_cycle_epochs: 20
 kl_ramp_epochs: 10
-val_every: 10
+val_every: 5
 device: cpu
 num_threads: 2
 num_workers: 0

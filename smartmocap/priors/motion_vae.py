@@ -31,6 +31,10 @@ from smartmocap.body.skeleton import NUM_BODY_JOINTS
 FEATURES_PER_JOINT = 9  # 6D global orientation + 3D position
 
 
+LOGVAR_MIN, LOGVAR_MAX = -12.0, 6.0
+"""Range of the encoder's log-variance (:meth:`MotionVAE.encode_normalized`)."""
+
+
 @dataclass
 class MotionVAEConfig:
     """Shape of a :class:`MotionVAE`."""
@@ -149,9 +153,15 @@ class MotionVAE(nn.Module):
 
     # ---- normalized-space primitives (B, T, 198) ------------------------------------------
     def encode_normalized(self, xn: Tensor) -> tuple[Tensor, Tensor]:
-        """``xn (..., T, 198)`` -> ``mu (..., L)``, ``logvar (..., L)``."""
+        """``xn (..., T, 198)`` -> ``mu (..., L)``, ``logvar (..., L)``.
+
+        ``logvar`` is clamped to ``[LOGVAR_MIN, LOGVAR_MAX]`` (std 0.0025 to 20): a large
+        log-variance from one unusual window made ``exp(logvar)`` and the sampled decoder output
+        explode (a training loss of 1e11 in one batch, measured); inside the range it is the
+        head's output unchanged."""
         lead = xn.shape[:-2]
         mu, logvar = self.enc(xn.reshape((-1,) + xn.shape[-2:]).transpose(1, 2))
+        logvar = logvar.clamp(LOGVAR_MIN, LOGVAR_MAX)
         return mu.reshape(lead + mu.shape[-1:]), logvar.reshape(lead + logvar.shape[-1:])
 
     def decode_normalized(self, z: Tensor) -> Tensor:
