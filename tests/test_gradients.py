@@ -1,7 +1,7 @@
 """Gradients that fitting relies on, checked against central finite differences in float64.
 
 The body model is driven the way fitting drives it: rotations as 6D parameters (the optimized
-representation, DESIGN.md) or axis-angle (the file representation) turned into matrices,
+representation, docs/FORMATS.md) or axis-angle (the file representation) turned into matrices,
 betas and translation as they are. ``torch.autograd.gradcheck`` compares every entry of the
 analytical Jacobian with finite differences (eps 1e-6, tolerance 1e-6 absolute + 1e-5 relative).
 """

@@ -16,7 +16,7 @@ Kinds (``kind``), all per window:
   terms ``exp(logvar) - 1 - logvar``).
 - ``"rec"``: ``||xr - xn||^2``, how far the motion is from what the decoder can produce.
 - ``"elbo"``: the negative ELBO at the training loss's scale with ``z = mu``:
-  ``rec_weight * ||xr - xn||^2 + kl_weight * KL`` (DESIGN.md: ``5 * MSE + w_kl * KL``);
+  ``rec_weight * ||xr - xn||^2 + kl_weight * KL`` (the training loss ``5 * MSE + w_kl * KL``);
   ``rec_weight`` and ``kl_weight`` default to the checkpoint's ``rec_weight`` and ``kl_max``.
 - ``"rec_pos"``: ``||xr - xn||^2`` over the position features only (the 22 x 3 joint
   coordinates of each frame), in the same normalized space; it ignores the 6D orientations, which

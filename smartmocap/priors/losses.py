@@ -1,6 +1,6 @@
 """Training losses and validation metrics of the two priors.
 
-Motion VAE (paper eq. 1-2, DESIGN.md): ``L = 5 * MSE(xn_rec, xn) + w_kl * KL`` on normalized
+Motion VAE (paper eq. 1-2, docs/DECISIONS.md): ``L = 5 * MSE(xn_rec, xn) + w_kl * KL`` on normalized
 features, KL averaged over the latent dims (and the batch); ``w_kl`` follows the cyclic
 schedule of :func:`kl_weight` (0 -> 1 linearly over 10 epochs, hold 10, reset).
 
