@@ -16,7 +16,7 @@
 # - oversample dataset-1 x6: its 138 training clips (dances, fights: harder motion) are 5 % of
 #   the clips; without it their held-out reconstruction fell from 5.8 to 7.6 cm (kl_max 0.1);
 # - AdamW lr 1e-3 with warmup and cosine decay, left-right mirroring, speed (time-warp)
-#   augmentation 0.7-1.4x; ~26 min on 2 CPU cores.
+#   augmentation 0.7-1.4x; ~40 min on 2 shared CPU cores (8,780 steps).
 prior: motion
 data: [data/bandai_processed, data/bandai2_processed]
 val_pool: ["dataset-1_*"]

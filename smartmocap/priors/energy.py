@@ -31,23 +31,22 @@ then does not depend on the latent size. With ``normalize=False`` the sums are r
 (``"mu2"`` is then exactly the paper's ``||mu||^2``).
 
 Typical values (median over real windows, normalized; :data:`TYPICAL_VALUES`), measured by
-``benchmarks/priors.py`` on the first shipped weights (D = L = 256, git 6502d86, import floor)::
+``benchmarks/priors.py`` on the shipped weights (D = L = 256, kl_max 0.1, re-floored windows)::
 
     kind      dataset-1 held-out   dataset-2 test
-    mu2       0.82                 0.80
-    kl        3.54                 3.43
-    rec       0.053                0.092
-    rec_pos   0.019                0.022
-    elbo      0.27                 0.46
-    rec_mu2   0.88                 0.90
+    mu2       0.624                0.382
+    kl        0.908                0.55
+    rec       0.0782               0.0151
+    rec_pos   0.0322               0.00494
+    elbo      0.484                0.128
+    rec_mu2   0.721                0.397
 
-Ranking (same weights, 512 windows per set, benchmarks/RESULTS.md): ``rec_pos`` ranks corrupted
-windows above real ones best on both data sets (paired share 1.0 for jitter, float and sink,
-0.96-0.98 for a 1 m/s slide, 0.90-0.92 for 3x speed, 0.83-0.92 for a 10-frame freeze and 0.98-0.99
-over the windows a freeze moves; AUC 0.71-0.99), so it is :data:`DEFAULT_ENERGY`; ``mu2`` and
-``kl`` rank a freeze BELOW real motion. As a denoiser on these weights none does much (16
-windows, 3 cm jitter + 0.5 m/s slide): over the features ``rec_mu2`` removes 15-29 % of the
-error, ``rec_pos`` 3 %; over body parameters at most 6 % (``elbo``).
+Ranking (shipped weights, 512 windows per set, benchmarks/RESULTS.md): ``rec_pos`` ranks corrupted
+windows above real ones best (paired share 1.0 for jitter, float and sink, 0.98-1.0 for a 1 m/s
+slide, 0.97 for 3x speed, 0.84-0.89 for a 10-frame freeze and 0.94-1.0 over the windows a
+freeze moves; AUC 0.70-1.0), so it is :data:`DEFAULT_ENERGY`; ``mu2`` and ``kl`` rank a freeze
+no higher than real motion and barely see jitter. As a denoiser (3 cm jitter + 0.5 m/s slide)
+none does much: a few per cent over the features or the body parameters.
 """
 
 from __future__ import annotations
@@ -65,9 +64,8 @@ DEFAULT_ENERGY = "rec_pos"
 motion above real motion best in ``benchmarks/priors.py`` (benchmarks/RESULTS.md)."""
 REDUCTIONS: tuple[str, ...] = ("none", "mean", "sum")
 
-TYPICAL_VALUES: dict[str, float] = {"mu2": 0.82, "kl": 3.54, "rec": 0.053, "rec_pos": 0.019,
-                                    "elbo": 0.27, "rec_mu2": 0.88}
-"""Median normalized energy of real dataset-1 held-out windows per kind under the first shipped
+TYPICAL_VALUES: dict[str, float] = {"mu2": 0.624, "kl": 0.908, "rec": 0.0782, "rec_pos": 0.0322, "elbo": 0.484, "rec_mu2": 0.721}
+"""Median normalized energy of real dataset-1 held-out windows per kind under the shipped
 motion prior (see the module docstring); a weight ``w`` makes a real window cost about
 ``w * TYPICAL_VALUES[kind]``. Other weights give other values: re-measure with
 ``benchmarks/priors.py`` (``motion.typical_energy``)."""
