@@ -188,3 +188,10 @@ def test_assign_splits_pool_and_test_patterns():
     assert s["val"] == split_clips(d1, 0.2, 0)[1]
     assert assign_splits(d1, 0.2, 0) == {"train": split_clips(d1, 0.2, 0)[0], "val": split_clips(d1, 0.2, 0)[1],
                                         "test": []}
+
+
+def test_a_repeated_clip_is_loaded_once_and_drawn_twice(clips, body_model):
+    ds = MotionWindowDataset([clips[0], clips[1], clips[0]], body_model, windows_per_clip=2)
+    assert len(ds) == 6 and ds.paths == [clips[0], clips[1], clips[0]]
+    assert ds.joints_w[2] is ds.joints_w[0] and ds.R_global_w[2] is ds.R_global_w[0]
+    assert not torch.equal(ds._starts[0], ds._starts[2])  # each copy draws its own windows

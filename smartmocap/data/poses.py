@@ -33,7 +33,11 @@ class PoseFrameDataset(Dataset):
         (:func:`smartmocap.data.amass.read_amass`)."""
         from smartmocap.data.amass import read_amass
 
-        return cls([read_amass(p).poses[:, 3:66] for p in paths], stride)
+        cache: dict[Path, np.ndarray] = {}  # a clip listed again (oversampling) is read once
+        for p in map(Path, paths):
+            if p not in cache:
+                cache[p] = read_amass(p).poses[:, 3:66]
+        return cls([cache[Path(p)] for p in paths], stride)
 
     def __len__(self) -> int:
         return int(self.body_pose.shape[0])

@@ -62,7 +62,7 @@ class MotionWindowDataset(Dataset):
     skipped with a warning, or raise :class:`InputError` when only one clip is given.
 
     ``refloor`` (default True): the clips' floor was put at z = 0 at import with each clip's own
-    shape, but the windows pose the MEAN shape, whose feet sit elsewhere (3-4 cm below the floor
+    shape, but the windows pose the MEAN shape, whose feet sit elsewhere (2-4 cm below the floor
     on the Bandai clips). So the floor is estimated again on the mean-shape body
     (:func:`mean_shape_floor`, the same rule as at import) and subtracted: the mean-shape sole
     touches z = 0, as the fitter's ground term expects.
@@ -89,8 +89,16 @@ class MotionWindowDataset(Dataset):
         dtype = body_model.v_template.dtype
         sole = sole_offset(body_model) if refloor else 0.0
         self.refloor = bool(refloor)
+        loaded: dict[Path, int] = {}  # a clip listed again (oversampling) shares the first copy's tensors
         for p in clip_paths:
             p = Path(p)
+            if p in loaded:
+                k = loaded[p]
+                self.paths.append(p)
+                self.joints_w.append(self.joints_w[k])
+                self.R_global_w.append(self.R_global_w[k])
+                self.body_pose.append(self.body_pose[k])
+                continue
             try:
                 clip = read_amass(p)
                 n = clip.poses.shape[0]
@@ -109,6 +117,7 @@ class MotionWindowDataset(Dataset):
             if refloor:
                 joints = joints - torch.tensor([0.0, 0.0, mean_shape_floor(joints, clip.fps, sole)],
                                                dtype=joints.dtype)
+            loaded[p] = len(self.paths)
             self.paths.append(p)
             self.joints_w.append(joints.float().contiguous())
             self.R_global_w.append(out.R_global[:, :NUM_BODY_JOINTS].float().contiguous())
