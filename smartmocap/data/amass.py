@@ -439,9 +439,6 @@ class AmassConfig:
     body_model: str = "standin"
     """Body model for the joints the floor and contacts need ("standin" or a model path)."""
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
 
 class ClipRejected(Exception):
     """A valid clip that preprocessing drops (too short, raised terrain); the message says why."""
