@@ -24,6 +24,8 @@ COMMANDS: list[tuple[str, str]] = [
     ("import-bvh", "smartmocap.cli.import_bvh_cmd"),
     ("import-amass", "smartmocap.cli.import_amass_cmd"),
     ("train-prior", "smartmocap.cli.train_prior_cmd"),
+    ("train-regressor", "smartmocap.cli.train_regressor_cmd"),
+    ("regress", "smartmocap.cli.regress_cmd"),
 ]
 
 

@@ -1,6 +1,6 @@
 """Prior checkpoints: one dict format for training checkpoints and shipped weights.
 
-Keys: ``format`` ("smartmocap-prior-1"), ``kind`` ("motion_vae" | "pose_vae"),
+Keys: ``format`` ("smartmocap-prior-1"), ``kind`` ("motion_vae" | "pose_vae" | "keypoint_regressor"),
 ``model_config`` (constructor dict), ``model_state``, ``optimizer_state`` (None in exported
 weights), ``config`` (the resolved ``TrainConfig`` as a dict), ``stats`` (``{"mean", "std"}``
 feature stats of the motion prior, ``(198,)`` float32; None for the pose prior, whose input
@@ -23,7 +23,7 @@ from torch import nn
 from smartmocap.errors import InputError
 
 FORMAT = "smartmocap-prior-1"
-KINDS = ("motion_vae", "pose_vae")
+KINDS = ("motion_vae", "pose_vae", "keypoint_regressor")
 
 
 def _model_class(kind: str) -> type[nn.Module]:
@@ -35,6 +35,10 @@ def _model_class(kind: str) -> type[nn.Module]:
         from smartmocap.priors.pose_vae import PoseVAE
 
         return PoseVAE
+    if kind == "keypoint_regressor":
+        from smartmocap.regressor.model import BodyRegressor
+
+        return BodyRegressor
     raise ValueError(f"unknown prior kind {kind!r}; expected one of {KINDS}")
 
 
@@ -42,7 +46,7 @@ def model_kind(model: nn.Module) -> str:
     """``"motion_vae"`` or ``"pose_vae"`` for a (possibly DDP-wrapped) prior model."""
     model = getattr(model, "module", model)
     name = type(model).__name__
-    return {"MotionVAE": "motion_vae", "PoseVAE": "pose_vae"}[name]
+    return {"MotionVAE": "motion_vae", "PoseVAE": "pose_vae", "BodyRegressor": "keypoint_regressor"}[name]
 
 
 def make_checkpoint(model: nn.Module, optimizer: torch.optim.Optimizer | None, config: dict,

@@ -447,15 +447,21 @@ def prepare_run_dir(out: str | Path, overwrite: bool, resume: bool) -> Path:
 
 def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: bool = False,
                 datasets: tuple[Dataset, Dataset | None] | None = None,
-                stats: tuple[Tensor, Tensor] | None = None, rest_joints: Tensor | None = None) -> Path:
-    """Train a prior; returns the run directory.
+                stats: tuple[Tensor, Tensor] | None = None, rest_joints: Tensor | None = None,
+                task: PriorTask | None = None) -> Path:
+    """Train a prior (or any model a task object describes); returns the run directory.
 
     ``datasets`` (train, val) replace ``cfg.data`` (tests, custom data); then ``stats`` (motion
     feature mean/std, 198 values each; computed from the training set when None) and
     ``rest_joints (22, 3)`` (pose prior joint term; off when None) come with them.
     ``resume``: a ``last.pt`` to continue from (its model, optimizer, stats, epoch and step).
+    ``task``: a task object of another kind than ``cfg.prior``'s (the keypoint regressor's,
+    ``smartmocap/regressor/task.py``) with its ``datasets``; ``cfg`` then only needs the loop's
+    fields (epochs, batch_size, lr..., out, device, seed, log_every, val_every, max_steps).
     """
     cfg.validate()
+    if task is not None and datasets is None:
+        raise ValueError("a custom task needs its datasets")
     world = int(os.environ.get("WORLD_SIZE", "1"))
     distributed = world > 1
     rank = int(os.environ.get("RANK", "0")) if distributed else 0
@@ -465,9 +471,10 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         torch.set_num_threads(cfg.num_threads)
 
     ckpt = load_checkpoint(resume) if resume is not None else None
-    task_cls = TASKS[cfg.prior]
+    task_cls = type(task) if task is not None else TASKS[cfg.prior]
+    what = getattr(task, "description", None) or f"{cfg.prior} prior"
     if ckpt is not None and ckpt["kind"] != task_cls.checkpoint_kind:
-        raise InputError(resume, f"checkpoint holds a {ckpt['kind']} but the config trains the {cfg.prior} prior")
+        raise InputError(resume, f"checkpoint holds a {ckpt['kind']} but the config trains the {what}")
     run_dir = Path(cfg.out)
     if rank == 0:
         prepare_run_dir(run_dir, overwrite, resume=ckpt is not None)
@@ -478,13 +485,13 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         stats = stats if stats is not None else data_stats
     else:
         train_set, val_set = datasets
-        if stats is None and ckpt is None:
+        if stats is None and ckpt is None and task is None:
             stats = task_cls.data_stats(train_set)
     if len(train_set) < cfg.batch_size * world:
         raise InputError(", ".join(cfg.data) or None, f"{len(train_set)} training items are fewer than one batch "
                          f"(batch_size {cfg.batch_size} x {world} processes)")
 
-    task = make_task(cfg, stats=stats, rest_joints=rest_joints).to(device)
+    task = (task if task is not None else make_task(cfg, stats=stats, rest_joints=rest_joints)).to(device)
     with torch.random.fork_rng(devices=[]):  # seeded initialization, global RNG untouched
         torch.manual_seed(cfg.seed)
         model = task.build_model()
@@ -533,7 +540,7 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
     if rank == 0 and cfg.progress:
         from tqdm import tqdm
 
-        pbar = tqdm(total=total_steps, initial=min(step, total_steps), desc=f"train {cfg.prior} prior",
+        pbar = tqdm(total=total_steps, initial=min(step, total_steps), desc=f"train {what}",
                     unit="step", dynamic_ncols=True, mininterval=2.0)
     metrics: dict[str, float] = {}
     window = _StepWindow(cfg.log_every, device)

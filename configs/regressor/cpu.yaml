@@ -1,0 +1,35 @@
+# The shipped keypoint regressor (smartmocap/assets/keypoint_regressor.pt): a temporal
+# convolution network from one view's 2D keypoints to the body, its root in the camera frame
+# and the up direction, trained on views of both Bandai-Namco datasets generated on the fly
+# (smartmocap/regressor/synthesis.py). Same clip split as the motion prior (configs/prior/cpu.yaml):
+# dataset-2 takes 001-003 are a test split never trained on, the validation split is dataset-1's
+# held-out clips. ~1.3 M parameters, weights stored as float16.
+data: [data/bandai_processed, data/bandai2_processed]
+val_pool: ["dataset-1_*"]
+test_clips: ["dataset-2_*_00[123]"]
+oversample: {"dataset-1_*": 3}
+val_fraction: 0.2
+split_seed: 0
+body_model: standin
+net:
+  width: 256
+  blocks: 5
+  kernel: 3
+  dropout: 0.1
+window: 64
+windows_per_clip: 4
+val_windows_per_clip: 4
+epochs: 30
+batch_size: 64
+lr: 1.0e-3
+min_lr: 2.0e-5
+lr_schedule: cosine
+warmup_steps: 200
+weight_decay: 0.01
+grad_clip: 1.0
+val_every: 2
+log_every: 50
+device: cpu
+num_threads: 2
+export_dtype: float16
+out: runs/regressor_cpu

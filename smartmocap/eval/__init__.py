@@ -1,0 +1,1 @@
+"""Evaluation: alignment and error metrics (the paper's metrics build on these)."""
