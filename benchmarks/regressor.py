@@ -62,6 +62,31 @@ def held_out_clips(folder: Path, train_cfg: dict, n: int, seed: int) -> tuple[st
     return name, [clips[i] for i in pick]
 
 
+def naive_views(seq) -> list:
+    """The baseline a user has without a regressor: the image's up as the world's up, a 1.7 m
+    body filling the detection box (depth = 1.7 / box scale, the pelvis at the box centre), the
+    rest pose upright and facing the camera, zero betas."""
+    from smartmocap.regressor.estimates import ViewEstimate
+    from smartmocap.regressor.layout import to_union
+    from smartmocap.regressor.normalize import normalize_keypoints
+
+    out = []
+    facing = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]], np.float32)
+    for c, name in enumerate(seq.camera_names):
+        kp = to_union(torch.as_tensor(seq.kp2d_obs[c]), seq.keypoint_format)
+        _, box, ok = normalize_keypoints(kp[None], torch.as_tensor(seq.cameras[name].K, dtype=torch.float32)[None])
+        box, ok = box[0].numpy(), ok[0].numpy()
+        T = len(ok)
+        z = 1.7 / np.exp(box[:, 2])
+        transl = np.stack([box[:, 0] * z, box[:, 1] * z, z], -1).astype(np.float32)
+        up = np.tile(np.array([0.0, -1.0, 0.0], np.float32), (T, 1))
+        v = ViewEstimate(global_orient_c=np.tile(facing, (T, 1, 1)), transl_c=transl,
+                         body_pose=np.tile(np.eye(3, dtype=np.float32), (T, 21, 1, 1)), betas=np.zeros(10, np.float32),
+                         up_c=up, conf=ok.astype(np.float32))
+        out.append(v)
+    return out
+
+
 def summarize(errs: list[dict[str, np.ndarray]]) -> dict[str, float]:
     out: dict[str, float] = {}
     for k in METRICS:
@@ -132,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         results[set_name] = {}
         for cond in args.conditions:
             per_rig: dict[str, list] = {r: [] for r in args.rigs}
+            naive: list = []
             for i, clip in enumerate(clips):
                 for j, rig in enumerate(args.rigs):
                     out = work / f"{set_name.replace(':', '_')}_{cond}_{i}_{rig}"
@@ -142,9 +168,14 @@ def main(argv: list[str] | None = None) -> int:
                     gt = np.load(out / "gt.npz")
                     for c, v in enumerate(views):
                         per_rig[rig].append(view_errors(v, view_truth(gt, c), body))
+                    if cond == "default":
+                        for c, v in enumerate(naive_views(seq)):
+                            naive.append(view_errors(v, view_truth(gt, c), body))
                     bar.update(1)
             results[set_name][cond] = {rig: summarize(e) for rig, e in per_rig.items()}
             results[set_name][cond]["all"] = summarize([x for e in per_rig.values() for x in e])
+            if naive:
+                results[set_name][cond]["naive baseline, all"] = summarize(naive)
     bar.close()
     res = {
         "config": {"weights": str(args.weights), "data": [str(d) for d in args.data], "clips": args.clips,

@@ -316,12 +316,23 @@ def _build(cls: type, partial: Mapping[str, Any], prefix: str = "", base: Any = 
                 sub = getattr(base, f.name) if base is not None else _default(f)
                 sub = sub if isinstance(sub, v.cls) else None
                 v = _build(v.cls, v, f"{prefix}{f.name}.", sub)
-            kwargs[f.name] = v
+            kwargs[f.name] = _finish(v, f"{prefix}{f.name}")
         elif base is not None:
             kwargs[f.name] = getattr(base, f.name)
         elif _default(f) is dataclasses.MISSING:
             raise InputError(None, f"missing required config key {prefix + f.name!r}")
     return cls(**kwargs)
+
+
+def _finish(v: Any, key: str) -> Any:
+    """Nested configs inside lists and dicts (e.g. a list of phase configs) built onto their defaults."""
+    if isinstance(v, _Partial):
+        return _build(v.cls, v, key + ".")
+    if isinstance(v, list):
+        return [_finish(x, f"{key}[{i}]") for i, x in enumerate(v)]
+    if isinstance(v, dict) and not dataclasses.is_dataclass(v):
+        return {k: _finish(x, f"{key}.{k}") for k, x in v.items()}
+    return v
 
 
 def _layer(cls: type, raw: Mapping[str, Any] | None, source: str | Path | None) -> _Partial:

@@ -361,3 +361,57 @@ def test_pare_output_is_preferred_where_present(tmp_path):
     assert views[0].source == "pare" and (views[0].conf > 0).all()
     assert main(["regress", str(scene), "--out", str(out), "--overwrite", "--no-pare"]) == 0
     assert load_regress(out / "regress.npz")[2][0].source == "regressor"
+
+
+def test_view_errors_are_zero_for_the_truth_and_see_a_known_offset(tmp_path, body):
+    from smartmocap.regressor.evaluate import view_errors, view_truth
+
+    scene = _scene(tmp_path, "mono-static", frames=10)
+    gt = np.load(scene / "gt.npz")
+    truth = view_truth(gt, 0)
+    T = 10
+    R_bp = axis_angle_to_matrix(torch.as_tensor(gt["body_pose"].reshape(T, 21, 3), dtype=torch.float64)).numpy()
+    v = ViewEstimate(global_orient_c=truth["global_orient_c"].astype(np.float32), transl_c=truth["transl_c"].astype(np.float32),
+                     body_pose=R_bp.astype(np.float32), betas=gt["betas"].astype(np.float32),
+                     up_c=truth["up_c"].astype(np.float32), conf=np.ones(T, np.float32))
+    e = view_errors(v, truth, body)
+    for k in ("pa_mpjpe_cm", "mpjpe_cm", "orient_deg", "up_deg", "depth_pct"):
+        assert np.abs(e[k]).max() < 0.05, k
+    # 10 % farther, up tilted by 3 deg about the camera's x axis
+    v.transl_c = v.transl_c * np.float32(1.1)
+    a = np.radians(3.0)
+    Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]], np.float32)
+    v.up_c = v.up_c @ Rx.T
+    e = view_errors(v, truth, body)
+    assert np.allclose(e["depth_pct"], 10.0, atol=1e-3) and np.allclose(e["up_deg"], 3.0, atol=1e-3)
+    assert np.abs(e["mpjpe_cm"]).max() < 0.05  # root-relative: unchanged by the shift
+
+
+def _ddp_worker(rank: int, world: int, port: int, clips: str, out: str) -> None:
+    import os
+
+    os.environ.update({"MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port), "WORLD_SIZE": str(world),
+                       "RANK": str(rank), "LOCAL_RANK": str(rank)})
+    cfg = RegressorTrainConfig(data=[clips], out=out, net=RegressorNetConfig(width=16, blocks=1), window=16,
+                               batch_size=2, epochs=1, max_steps=2, log_every=1, progress=False, num_threads=1,
+                               val_pool=["*"], warmup_steps=0)
+    train_regressor(cfg)
+
+
+def test_distributed_training_on_two_cpu_processes(tmp_path):
+    """DDP (gloo) as under torchrun: two ranks share the steps, rank 0 writes the run."""
+    import socket
+
+    import torch.multiprocessing as mp
+
+    _write_clips(tmp_path / "clips", 6, frames=40)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "run"
+    mp.spawn(_ddp_worker, args=(2, port, str(tmp_path / "clips"), str(out)), nprocs=2, join=True)
+    log = (out / "log.csv").read_text().splitlines()
+    assert len(log) == 2 and log[1].split(",")[1] == "2"
+    assert (out / "weights.pt").is_file()
+    meta = (out / "config.yaml").read_text()
+    assert "world_size: 2" in meta

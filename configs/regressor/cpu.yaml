@@ -33,3 +33,15 @@ device: cpu
 num_threads: 2
 export_dtype: float16
 out: runs/regressor_cpu
+# Loss weights: the orientation terms are small numbers (a 15 deg root error is 0.015 as a mean
+# squared matrix entry, a 10 deg up error 0.03), so they weigh 5 and 10 against the joints'
+# 5 x metres; with 1 and 1 the up error stopped improving at ~10 deg (epoch 4).
+loss:
+  pose: 1.0
+  root: 5.0
+  joints: 5.0
+  depth: 1.0
+  xy: 1.0
+  up: 10.0
+  reproj: 1.0
+  betas: 0.05

@@ -184,17 +184,32 @@ class BodyModel(nn.Module):
         ``points (..., P, 3)``; equal to ``forward(...).joints[..., :22]`` and
         ``forward(...).vertices[..., vertex_ids, :]``; inputs are cast to :attr:`dtype`.
         """
+        joints, pts, _ = self.joints_points_rotations(betas, global_orient, body_pose, transl, vertex_ids)
+        return joints, pts
+
+    def joints_points_rotations(self, betas: Tensor, global_orient: Tensor, body_pose: Tensor,
+                                transl: Tensor, vertex_ids: Tensor | list[int] | np.ndarray
+                                ) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`joints_and_points` plus the global joint rotations of the same kinematics.
+
+        Same inputs as :meth:`forward` plus ``vertex_ids (P,)`` -> ``joints (..., 22, 3)``,
+        ``points (..., P, 3)``, ``R_global (..., 22, 3, 3)``; equal to
+        ``forward(...).joints[..., :22]``, ``forward(...).vertices[..., vertex_ids, :]`` and
+        ``forward(...).R_global[..., :22]``. One forward-kinematics pass serves the keypoint term
+        (joints, points) and the motion prior (joints, rotations) of the fitter.
+        """
         betas = self._betas(betas)
         ids = torch.as_tensor(np.asarray(vertex_ids, dtype=np.int64) if not isinstance(vertex_ids, Tensor)
                               else vertex_ids, dtype=torch.int64, device=self.v_template.device)
         R_local = self._pose(global_orient, body_pose)
         J_rest = self.rest_joints(betas)[..., :NUM_BODY_JOINTS, :]
-        _, J_p, A = lbs.forward_kinematics(R_local, J_rest, PARENTS[:NUM_BODY_JOINTS])
+        R_g, J_p, A = lbs.forward_kinematics(R_local, J_rest, PARENTS[:NUM_BODY_JOINTS])
         tr = self._cast(transl)[..., None, :]
         pts = self._points(betas, R_local, A, ids) + tr
         joints = J_p + tr
         lead = torch.broadcast_shapes(joints.shape[:-2], pts.shape[:-2])
-        return joints.expand(lead + joints.shape[-2:]), pts.expand(lead + pts.shape[-2:])
+        return (joints.expand(lead + joints.shape[-2:]), pts.expand(lead + pts.shape[-2:]),
+                R_g.expand(lead + R_g.shape[-3:]))
 
     def extra_repr(self) -> str:
         return f"kind={self.kind}, vertices={self.num_vertices}, num_betas={self.num_betas}"

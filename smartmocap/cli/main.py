@@ -26,6 +26,7 @@ COMMANDS: list[tuple[str, str]] = [
     ("train-prior", "smartmocap.cli.train_prior_cmd"),
     ("train-regressor", "smartmocap.cli.train_regressor_cmd"),
     ("regress", "smartmocap.cli.regress_cmd"),
+    ("fit", "smartmocap.cli.fit_cmd"),
 ]
 
 

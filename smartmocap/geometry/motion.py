@@ -6,6 +6,11 @@ joint's 3D position. ``x (..., T, 22, 9)``; the prior sees it flattened joint-ma
 ``(..., T, 198)`` with index ``9 * joint + feature``. Positions come from the body model with
 the mean shape (betas = 0) and the window is canonicalized at its first frame
 (:mod:`smartmocap.geometry.canonical`).
+
+For fitting, :func:`window_features` gives the features of every window of a whole sequence
+``(..., N, window, 22, 9)``, each window canonicalized at its own first frame exactly as the
+prior's training windows are (:class:`smartmocap.data.windows.MotionWindowDataset`), from strided
+views of the sequence (no loop over windows).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import torch
 from torch import Tensor
 
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
-from smartmocap.geometry.canonical import canonicalize_motion
+from smartmocap.geometry.canonical import canonical_transform, canonicalize_motion
 from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 FEATURES_PER_JOINT = 9
@@ -53,6 +58,47 @@ def motion_features(R_global_w: Tensor, joints_w: Tensor) -> Tensor:
         raise ValueError(f"R_global_w {tuple(R_global_w.shape)} and joints_w "
                          f"{tuple(joints_w.shape)} must be (..., T, J, 3, 3) and (..., T, J, 3)")
     return torch.cat([matrix_to_rot6d(R_global_w), joints_w], -1)
+
+
+def window_features(joints_w: Tensor, R_global_w: Tensor, window: int = 25, stride: int = 1) -> Tensor:
+    """Canonical motion features of every window of a sequence.
+
+    ``joints_w (..., T, J, 3)``, ``R_global_w (..., T, J, 3, 3)`` (J = 22 for the motion prior)
+    -> ``x (..., N, window, J, 9)`` with ``N = 1 + (T - window) // stride`` windows starting at
+    frames ``0, stride, 2 stride, ...`` (trailing frames that do not fill a window are left out).
+    Window ``n`` starts at ``s = n * stride`` and equals, up to rounding::
+
+        joints_can, R_can, _ = canonicalize_motion(joints_w[..., s:s + window, :, :],
+                                                   R_global_w[..., s:s + window, :, :, :])
+        motion_features(R_can, joints_can)
+
+    i.e. it is expressed in the ground frame of its own first frame (root joint 0), as the
+    prior's training windows are. Differentiable; the windows are strided views of the inputs
+    (``Tensor.unfold``), transformed in one batched product. Raises ValueError when
+    ``T < window`` or on mismatched shapes.
+    """
+    window, stride = int(window), int(stride)
+    if window < 1 or stride < 1:
+        raise ValueError(f"window and stride must be >= 1 (got window={window}, stride={stride})")
+    if joints_w.dim() < 3 or joints_w.shape[-1] != 3:
+        raise ValueError(f"joints_w must be (..., T, J, 3); got {tuple(joints_w.shape)}")
+    if R_global_w.shape[:-2] != joints_w.shape[:-1] or R_global_w.shape[-2:] != (3, 3):
+        raise ValueError(f"R_global_w {tuple(R_global_w.shape)} does not match joints_w "
+                         f"{tuple(joints_w.shape)}; expected (..., T, J, 3, 3)")
+    T = joints_w.shape[-3]
+    if T < window:
+        raise ValueError(f"the motion has {T} frames, fewer than one motion-prior window of {window} frames")
+    N = 1 + (T - window) // stride
+    # Ground frame of each window's first frame: (..., N, 3, 3), (..., N, 3).
+    first = slice(0, (N - 1) * stride + 1, stride)
+    R, t = canonical_transform(R_global_w[..., first, 0, :, :], joints_w[..., first, 0, :])
+    # unfold puts the window axis last: (..., N, J, 3, window) -> (..., N, window, J, 3).
+    J_win = joints_w.unfold(-3, window, stride).movedim(-1, -3)
+    R_win = R_global_w[..., :2].unfold(-4, window, stride).movedim(-1, -4)  # (..., N, window, J, 3, 2)
+    joints_can = torch.einsum("...nab,...nwjb->...nwja", R, J_win) + t[..., :, None, None, :]
+    cols_can = torch.einsum("...nab,...nwjbc->...nwjac", R, R_win)  # first two columns of R @ R_g
+    rot6d = cols_can.reshape(cols_can.shape[:-2] + (6,))
+    return torch.cat([rot6d, joints_can], -1)
 
 
 def flatten_features(x: Tensor) -> Tensor:

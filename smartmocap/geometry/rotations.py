@@ -54,7 +54,7 @@ def matrix_to_quaternion(R: Tensor) -> Tensor:
     q_abs2 = torch.stack(
         [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
     )
-    q_abs = q_abs2.clamp_min(0).sqrt()
+    q_abs = q_abs2.clamp_min(1e-12).sqrt()  # not 0: the gradient of sqrt at 0 is NaN
     # Each row: the quaternion scaled by 4*(its largest component), computed from one branch.
     cand = torch.stack(
         [

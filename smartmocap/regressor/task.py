@@ -45,16 +45,16 @@ class LossWeights:
 
     pose: float = 1.0
     """Body-pose rotation matrices (squared error, mean over entries)."""
-    root: float = 1.0
-    """Root orientation in the camera frame (squared error, mean over entries)."""
+    root: float = 5.0
+    """Root orientation in the camera frame (squared error, mean over entries: 15 deg is 0.015)."""
     joints: float = 5.0
     """Root-relative joints and keypoints, metres."""
     depth: float = 1.0
     """``|log z - log z_true|`` of the root."""
     xy: float = 1.0
     """Root image position, box units."""
-    up: float = 1.0
-    """Up direction (squared error of unit vectors)."""
+    up: float = 10.0
+    """Up direction (squared error of unit vectors: 10 deg is 0.03)."""
     reproj: float = 1.0
     """Keypoint reprojection, box units."""
     betas: float = 0.05

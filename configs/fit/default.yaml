@@ -1,0 +1,1 @@
+../../smartmocap/fitting/default.yaml

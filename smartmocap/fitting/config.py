@@ -1,0 +1,170 @@
+"""The fitter's configuration: one typed tree, ``configs/fit/*.yaml`` set its keys.
+
+A fit runs STAGES (``FitConfig.chunks``, ``.stitched``, ``.final``), each a list of PHASES run
+by one generic runner (``fitting/stages.py``). A phase says which variable groups are free
+(``free``: ``cameras``, ``focal``, ``root``, ``pose``, ``betas``), whether frame 0's root stays
+fixed (``anchor_first_root``: the chunk's origin, the paper's phase (c)), the optimizer, its
+iterations and learning rates, an early stop, and the energy weights (``fitting/energies.py``
+``EnergyWeights``). The paper's three phases per optimization are (a) cameras, (b) cameras +
+root, (c) everything but frame 0's root.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from smartmocap.errors import InputError
+from smartmocap.fitting.energies import EnergyWeights
+
+GROUPS = ("cameras", "focal", "root", "pose", "betas")
+
+
+@dataclass
+class PhaseConfig:
+    """One optimization phase."""
+
+    name: str = "c"
+    """Label in logs and summary.json."""
+    free: list[str] = field(default_factory=lambda: ["cameras", "root", "pose", "betas"])
+    """Variable groups optimized: cameras, focal, root (translation + orientation), pose (pose-VAE
+    latent), betas."""
+    anchor_first_root: bool = True
+    """Keep frame 0's root translation and orientation fixed (the chunk's origin)."""
+    optimizer: Literal["adam", "lbfgs"] = "adam"
+    """``adam`` or ``lbfgs`` (strong-Wolfe line search)."""
+    iters: int = 200
+    """Most optimizer steps (L-BFGS: outer iterations of ``lbfgs_inner`` evaluations)."""
+    lr_cameras: float = 0.01
+    """Adam learning rate of camera parameters (authors: 0.01)."""
+    lr_body: float = 0.01
+    """Adam learning rate of body parameters (authors: 0.001)."""
+    lr_lbfgs: float = 1.0
+    """L-BFGS step size."""
+    lbfgs_inner: int = 20
+    """L-BFGS function evaluations per outer iteration (``max_iter``)."""
+    tol: float = 1e-5
+    """Early stop when the total energy improved by less than this fraction over ``patience`` steps
+    (0: run every iteration)."""
+    patience: int = 20
+    """Steps over which ``tol`` is measured."""
+    weights: EnergyWeights = field(default_factory=EnergyWeights)
+    """Energy weights of this phase."""
+
+
+@dataclass
+class StageConfig:
+    """One optimization stage: its phases in order."""
+
+    phases: list[PhaseConfig] = field(default_factory=list)
+    """Phases run one after the other on the same variables."""
+
+
+@dataclass
+class InitConfig:
+    """Stage 1, initialization."""
+
+    method: Literal["auto", "regressor", "mvg"] = "auto"
+    """``regressor``: per-view regressor (or PARE) estimates; ``mvg``: multi-view geometry on the
+    keypoints for the static cameras' relative poses, with the regressor's up direction and
+    scale; ``auto``: mvg when two or more static cameras see the subject, else regressor."""
+    weights: str | None = None
+    """Keypoint-regressor weights (None: the shipped ones)."""
+    use_pare: bool = True
+    """Use PARE outputs from regressor/<camera>/ where present."""
+
+
+@dataclass
+class FitConfig:
+    """Everything ``smartmocap fit`` needs."""
+
+    sequence: str = ""
+    """The sequence folder."""
+    out: str = ""
+    """Output folder (result.npz, config.yaml, stages/, summary.json)."""
+    cameras: list[str] | None = None
+    """Camera subset by name (None: all cameras of cameras.yaml)."""
+    frames: str | None = None
+    """Frame range ``A:B`` of the sequence's frame axis (None: all)."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``cuda:N``."""
+    seed: int = 0
+    """Seed of every random choice (the fit is deterministic for a given seed)."""
+    body_model: str = "standin"
+    """Body model (``standin`` or a SMPL file)."""
+    motion_prior: str | None = None
+    """Motion-prior weights (None: the shipped ones)."""
+    pose_prior: str | None = None
+    """Pose-prior weights (None: the shipped ones)."""
+    motion_energy: str = "rec_pos"
+    """Kind of the motion-prior energy (``priors/energy.py``; the paper's is ``mu2``)."""
+    motion_stride: int = 5
+    """Stride between the motion prior's 25-frame windows in the stitched and final stages."""
+    known_cameras: bool = False
+    """Take the cameras from cameras.yaml extrinsics and keep them fixed (the calibrated oracle)."""
+    init: InitConfig = field(default_factory=InitConfig)
+    """Stage 1."""
+    chunk_length: int = 25
+    """Frames per chunk of stage 2 (the motion prior's window)."""
+    chunk_overlap: int = 10
+    """Frames shared by neighbouring chunks (authors: 10)."""
+    stitch_len: int = 2
+    """Chunks stitched at a time in each stitching round (-1: all at once)."""
+    robust: Literal["l2", "gm"] = "gm"
+    """Reprojection loss: ``l2`` or Geman-McClure."""
+    sigma_px: float = 50.0
+    """Geman-McClure scale, pixels."""
+    keypoint_weights: dict[str, float] = field(default_factory=dict)
+    """Per-keypoint weights of the reprojection term by name (e.g. ``{left_hip: 0.5}``; others 1)."""
+    chunks: StageConfig = field(default_factory=StageConfig)
+    """Stage 2: every chunk, batched."""
+    stitched: StageConfig = field(default_factory=StageConfig)
+    """Stage 3: after each stitching round."""
+    final: StageConfig = field(default_factory=StageConfig)
+    """Stage 4: the whole sequence."""
+    output_rows: Literal["input", "fps30"] = "input"
+    """Rows of result.npz: every input frame, or the 30 fps grid the prior saw."""
+    overwrite: bool = False
+    """Replace an existing result in ``out``."""
+    resume: bool = False
+    """Continue from the last completed stage in ``out/stages``."""
+    progress: bool = True
+    """Show progress bars."""
+
+    def validate(self, source=None) -> None:
+        """InputError naming the first impossible value."""
+        def bad(msg: str) -> None:
+            raise InputError(source, msg)
+
+        if self.chunk_length < 2:
+            bad(f"chunk_length must be >= 2, got {self.chunk_length}")
+        if not 0 <= self.chunk_overlap < self.chunk_length:
+            bad(f"chunk_overlap must be in [0, chunk_length), got {self.chunk_overlap}")
+        if self.stitch_len == 0 or self.stitch_len < -1:
+            bad(f"stitch_len must be >= 1 or -1 (all), got {self.stitch_len}")
+        if self.motion_stride < 1:
+            bad(f"motion_stride must be >= 1, got {self.motion_stride}")
+        if self.sigma_px <= 0:
+            bad(f"sigma_px must be positive, got {self.sigma_px}")
+        if not (self.device == "cpu" or self.device.startswith("cuda")):
+            bad(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
+        for sname in ("chunks", "stitched", "final"):
+            for p in getattr(self, sname).phases:
+                unknown = [g for g in p.free if g not in GROUPS]
+                if unknown:
+                    bad(f"{sname} phase {p.name!r}: unknown variable group(s) {unknown}; known: {', '.join(GROUPS)}")
+                if p.iters < 0:
+                    bad(f"{sname} phase {p.name!r}: iters must be >= 0")
+                if p.optimizer not in ("adam", "lbfgs"):
+                    bad(f"{sname} phase {p.name!r}: optimizer must be adam or lbfgs, got {p.optimizer!r}")
+        if self.frames is not None:
+            parse_frames(self.frames, source)
+
+
+def parse_frames(text: str, source=None) -> slice:
+    """``"A:B"`` (either side may be empty) -> ``slice(A, B)``; InputError otherwise."""
+    try:
+        a, b = text.split(":")
+        return slice(int(a) if a.strip() else None, int(b) if b.strip() else None)
+    except ValueError:
+        raise InputError(source, f"frames must look like A:B (e.g. 0:300), got {text!r}") from None

@@ -1,0 +1,54 @@
+# The project's default fitting schedule (smartmocap fit). Energies are normalized means
+# (smartmocap/fitting/energies.py: per observation, frame, window), so the weights do not depend on
+# the number of cameras or frames; they differ from the authors' numbers (configs/fit/authors.yaml)
+# by the factors listed in EnergyWeights. Chosen on development scenes of the built-in walk,
+# never on benchmark scenes.
+chunk_length: 25
+chunk_overlap: 10
+stitch_len: 2
+robust: gm
+sigma_px: 50.0
+motion_energy: rec_pos
+motion_stride: 5
+chunks:
+  phases:
+    - name: a
+      free: [cameras]
+      anchor_first_root: false
+      iters: 100
+      lr_cameras: 0.02
+      weights: &w_cams {w_2d: 1.0, w_motion: 0.0, w_pose: 0.0, w_betas: 0.0, w_joint_smooth: 0.0,
+                        w_cam_orient_smooth: 100.0, w_cam_pos_smooth: 1000.0, w_ground: 0.0, w_cam_ground: 10000.0}
+    - name: b
+      free: [cameras, root]
+      anchor_first_root: false
+      iters: 100
+      lr_cameras: 0.01
+      lr_body: 0.01
+      weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 100.0,
+                       w_cam_orient_smooth: 100.0, w_cam_pos_smooth: 1000.0, w_ground: 10000.0, w_cam_ground: 10000.0}
+    - name: c
+      free: [cameras, root, pose, betas]
+      anchor_first_root: true
+      iters: 200
+      lr_cameras: 0.005
+      lr_body: 0.01
+      weights: *w_all
+stitched:
+  phases:
+    - name: c
+      free: [cameras, root, pose, betas]
+      anchor_first_root: true
+      iters: 150
+      lr_cameras: 0.005
+      lr_body: 0.005
+      weights: *w_all
+final:
+  phases:
+    - name: c
+      free: [cameras, root, pose, betas]
+      anchor_first_root: true
+      iters: 200
+      lr_cameras: 0.002
+      lr_body: 0.003
+      weights: *w_all

@@ -1,0 +1,376 @@
+"""``smartmocap fit``: the whole method on one sequence, stage by stage, results saved after each.
+
+1. **Initialize** (``fitting/init.py``): per-view estimates (keypoint regressor, or PARE where
+   ``regressor/<camera>/`` holds it) placed in one ground-aligned world; or, with
+   ``known_cameras``, the body placed in the calibrated cameras' world.
+2. **Chunks**: the sequence is cut into ``chunk_length``-frame chunks overlapping by
+   ``chunk_overlap`` (``fitting/chunks.py``); each chunk is moved into the ground frame of its
+   own first frame (the paper: "treats the starting of each chunk as the origin") and ALL chunks
+   are optimized together as one batched problem (``FitConfig.chunks`` phases).
+3. **Stitch**: ``stitch_len`` neighbouring chunks at a time are aligned by the ground-plane
+   transform of their overlaps and merged (a static camera seen by several chunks becomes one
+   pose: chordal mean and median centre), then optimized (``FitConfig.stitched``), until one
+   sequence remains.
+4. **Final**: the whole sequence (``FitConfig.final``).
+
+Outputs in ``out``: ``config.yaml`` (resolved), ``stages/<k>_<name>.npz`` (result schema after
+every stage), ``result.npz``, ``summary.json`` (per-stage energies, timings, initializer,
+rollbacks). The world of the result is the ground frame of the first frame (docs/FORMATS.md).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from smartmocap import __version__, config
+from smartmocap.errors import InputError
+from smartmocap.fitting import chunks as ch
+from smartmocap.fitting.config import FitConfig, StageConfig, parse_frames
+from smartmocap.fitting.data import FitData
+from smartmocap.fitting.output import make_result, save_stage
+from smartmocap.fitting.problem import BodyParams, EnergyContext, FitProblem, make_context
+from smartmocap.fitting.rig import CameraRig
+from smartmocap.fitting.stages import run_stage
+from smartmocap.geometry.canonical import canonical_transform
+
+STAGE_FILES = ("result.npz", "summary.json")
+
+
+@dataclass
+class State:
+    """One or more problems' variables in plain tensors (between stages)."""
+
+    global_orient: torch.Tensor  # (N, L, 3, 3)
+    body_pose: torch.Tensor  # (N, L, 21, 3, 3)
+    pose_z: torch.Tensor  # (N, L, Z)
+    transl: torch.Tensor  # (N, L, 3)
+    betas: torch.Tensor  # (N, 10)
+    R_w2c: torch.Tensor  # (N, C, L, 3, 3)
+    t_w2c: torch.Tensor  # (N, C, L, 3)
+    starts: list[int] = field(default_factory=list)
+    """First frame of each problem on the sequence's frame axis."""
+    lengths: list[int] = field(default_factory=list)
+    """Real frames of each problem (the rest of L is padding)."""
+
+
+def _load_priors(cfg: FitConfig, device):
+    from smartmocap.priors import load_default_motion_prior, load_default_pose_prior
+    from smartmocap.priors.motion_vae import MotionVAE
+    from smartmocap.priors.pose_vae import PoseVAE
+
+    mp = MotionVAE.load(cfg.motion_prior) if cfg.motion_prior else load_default_motion_prior()
+    pp = PoseVAE.load(cfg.pose_prior) if cfg.pose_prior else load_default_pose_prior()
+    for m in (mp, pp):
+        m.eval().to(device)
+        for p in m.parameters():
+            p.requires_grad_(False)
+    return mp, pp
+
+
+def _state_from_problem(problem: FitProblem, ctx: EnergyContext, starts, lengths) -> State:
+    with torch.no_grad():
+        p = problem.body.decode(ctx.pose_prior)
+        R, t = problem.rig()
+    return State(p["global_orient"].detach().clone(), p["body_pose"].detach().clone(),
+                 problem.body.pose_z.detach().clone(), p["transl"].detach().clone(), p["betas"].detach().clone(),
+                 R.detach().clone(), t.detach().clone(), list(starts), list(lengths))
+
+
+def _problem(state: State, data_moving: torch.Tensor, K: torch.Tensor, refine_focal: bool = False) -> FitProblem:
+    body = BodyParams(state.transl, state.global_orient, state.pose_z, state.betas)
+    rig = CameraRig(data_moving, state.R_w2c, state.t_w2c, K, refine_focal=refine_focal)
+    return FitProblem(body, rig)
+
+
+def _rest_pelvis(body_model, betas: torch.Tensor) -> torch.Tensor:
+    return body_model.rest_joints(betas.to(body_model.v_template.dtype))[..., 0, :].to(betas.dtype)
+
+
+def _to_chunk_worlds(state: State, body_model) -> State:
+    """Move each problem into the ground frame of its own first frame (cameras follow)."""
+    pr = _rest_pelvis(body_model, state.betas)  # (N, 3)
+    R, t = canonical_transform(state.global_orient[:, 0], state.transl[:, 0] + pr)
+    motion = ch.ChunkMotion(state.transl, state.global_orient, state.body_pose,
+                            torch.zeros(state.transl.shape[:2] + (1, 3), dtype=state.transl.dtype), state.betas)
+    m = ch.transform_motion(motion, R, t, pr)
+    Rc, tc = ch.transform_extrinsics(R, t, state.R_w2c, state.t_w2c)
+    return State(m.global_orient, state.body_pose, state.pose_z, m.transl, state.betas, Rc, tc, state.starts, state.lengths)
+
+
+def _split_state(seq_state: State, starts: list[int], L: int) -> State:
+    """Cut a one-problem state over T frames into N chunks of L frames."""
+    s = seq_state
+
+    def cut(x: torch.Tensor, time_dim: int) -> torch.Tensor:
+        x = x[0].movedim(time_dim - 1, 0)  # time first
+        return ch.split(x, starts, L).movedim(1, time_dim)
+
+    return State(cut(s.global_orient, 1), cut(s.body_pose, 1), cut(s.pose_z, 1), cut(s.transl, 1),
+                 s.betas.expand(len(starts), -1).clone(), cut(s.R_w2c, 2), cut(s.t_w2c, 2), list(starts), [L] * len(starts))
+
+
+def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model, pose_vae) -> tuple[State, int, int]:
+    """Stitch problems ``idx`` of ``state`` into one (module docstring, step 3): ``(state N=1, first, length)``."""
+    with torch.no_grad():
+        sub_len = [state.lengths[i] for i in idx]
+        motions = []
+        for i, n in zip(idx, sub_len):
+            joints = body_model(torch.zeros_like(state.betas[i])[None], state.global_orient[i, :n], state.body_pose[i, :n],
+                                state.transl[i, :n], return_vertices=False).joints[:, :22]
+            motions.append(ch.ChunkMotion(state.transl[i:i + 1, :n], state.global_orient[i:i + 1, :n],
+                                          state.body_pose[i:i + 1, :n], joints[None].to(state.transl.dtype),
+                                          state.betas[i:i + 1]))
+        starts = [state.starts[i] for i in idx]
+        pr = _rest_pelvis(body_model, state.betas[idx])
+        merged, R, t = ch.stitch(motions, starts, None, pr)
+        span = merged.length
+        rel = [s - starts[0] for s in starts]
+        # cameras of each chunk into the group's world
+        Rs, ts = [], []
+        for k, (i, n) in enumerate(zip(idx, sub_len)):
+            Rc, tc = ch.transform_extrinsics(R[k], t[k], state.R_w2c[i, :, :n], state.t_w2c[i, :, :n])
+            Rs.append(Rc.transpose(0, 1))  # (n, C, 3, 3) time first
+            ts.append(tc.transpose(0, 1))
+        R_m = ch.merge_rotations(Rs, rel, span).transpose(0, 1)  # (C, span, 3, 3)
+        centers = [-(r.transpose(-1, -2) @ tt[..., None])[..., 0] for r, tt in zip(Rs, ts)]
+        c_m = ch.merge(centers, rel, span).transpose(0, 1)  # (C, span, 3)
+        # static cameras: one pose over the group
+        from smartmocap.fitting.rig import average_rotations, median_centers
+
+        st = ~moving
+        if bool(st.any()):
+            R_static = average_rotations(R_m[st])  # (Cs, 3, 3)
+            c_static = median_centers(c_m[st])  # (Cs, 3)
+            R_m[st] = R_static[:, None].expand(-1, span, -1, -1)
+            c_m[st] = c_static[:, None].expand(-1, span, -1)
+        t_m = -(R_m @ c_m[..., None])[..., 0]
+        z = pose_vae.mu(_to_axis_angle(merged.body_pose[0]))[None]
+    out = State(merged.global_orient, merged.body_pose, z, merged.transl, merged.betas, R_m[None], t_m[None],
+                [starts[0]], [span])
+    return out, starts[0], span
+
+
+def _to_axis_angle(R: torch.Tensor) -> torch.Tensor:
+    from smartmocap.geometry.rotations import matrix_to_axis_angle
+
+    return matrix_to_axis_angle(R)
+
+
+def _pad_states(states: list[State]) -> State:
+    """Stack one-problem states of different lengths, repeating each one's last frame up to the longest."""
+    L = max(s.lengths[0] for s in states)
+
+    def pad(x: torch.Tensor, time_dim: int) -> torch.Tensor:
+        n = x.shape[time_dim]
+        if n == L:
+            return x
+        last = x.narrow(time_dim, n - 1, 1)
+        reps = [1] * x.dim()
+        reps[time_dim] = L - n
+        return torch.cat([x, last.repeat(reps)], time_dim)
+
+    cat = lambda name, d: torch.cat([pad(getattr(s, name), d) for s in states])  # noqa: E731
+    return State(cat("global_orient", 1), cat("body_pose", 1), cat("pose_z", 1), cat("transl", 1),
+                 torch.cat([s.betas for s in states]), cat("R_w2c", 2), cat("t_w2c", 2),
+                 [s.starts[0] for s in states], [s.lengths[0] for s in states])
+
+
+def _chunk_data(data: FitData, starts: list[int], lengths: list[int], L: int) -> FitData:
+    """Chunked data for problems starting at ``starts`` with ``lengths`` real frames, padded to L
+    with frames of zero confidence."""
+    T = data.num_frames
+    safe = [min(s, max(T - L, 0)) for s in starts]
+    if all(s == s2 for s, s2 in zip(starts, safe)) and all(n == L for n in lengths) and T >= L:
+        return data.chunk(starts, L)
+    # gather frame indices, clamped, with padding masked
+    idx = torch.stack([torch.clamp(torch.arange(L) + s, max=T - 1) for s in starts])  # (N, L)
+    real = torch.stack([torch.arange(L) < n for n in lengths])  # (N, L)
+    kp = data.kp2d[:, idx].movedim(1, 0)  # (N, C, L, K, 2)
+    conf = data.conf[:, idx].movedim(1, 0) * real[:, None, :, None].to(data.conf)
+    return FitData(kp2d=kp, conf=conf, K=data.K, dist=data.dist, image_size=data.image_size, moving=data.moving,
+                   frame_ids=data.frame_ids[idx], fps=data.fps, camera_names=data.camera_names,
+                   keypoint_format=data.keypoint_format)
+
+
+def _sequence_result(state: State, data: FitData, ctx: EnergyContext, T: int) -> dict[str, Any]:
+    """A one-problem state (or chunks, merged after stitching them) as a result dict."""
+    s = state
+    if len(s.starts) > 1:
+        merged, _, _ = _merge_group(s, list(range(len(s.starts))), data.moving, ctx.body_model, ctx.pose_prior)
+        s = merged
+    n = s.lengths[0]
+    return make_result(s.global_orient[0, :n], s.body_pose[0, :n], s.transl[0, :n], s.betas[0], s.R_w2c[0, :, :n],
+                       s.t_w2c[0, :, :n], data.K, data, ctx)
+
+
+def _run(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, name: str, cfg: FitConfig,
+         reports: list[dict]) -> State:
+    L = state.transl.shape[1]
+    cdata = _chunk_data(data, state.starts, state.lengths, L)
+    problem = _problem(state, data.moving, data.K)
+    reps = run_stage(problem, cdata, ctx, stage_cfg, name, fixed_cameras=cfg.known_cameras, progress=cfg.progress)
+    reports += [r.as_dict() for r in reps]
+    return _state_from_problem(problem, ctx, state.starts, state.lengths)
+
+
+def fit(cfg: FitConfig) -> Path:
+    """Fit ``cfg.sequence`` into ``cfg.out`` (module docstring); returns the output folder."""
+    cfg.validate()
+    out = Path(cfg.out)
+    if not cfg.out:
+        raise InputError(None, "no output folder given (--out)")
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "output path exists and is not a folder")
+    if (out / "result.npz").exists() and not (cfg.overwrite or cfg.resume):
+        raise InputError(out / "result.npz", "already exists (pass --overwrite to replace it)")
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(None, f"device {cfg.device!r} requested but CUDA is not available")
+    device = torch.device(cfg.device)
+    from smartmocap.body.model import load_body_model
+    from smartmocap.io.sequence import load_sequence
+
+    t_start = time.time()
+    seq = load_sequence(cfg.sequence)
+    frames = parse_frames(cfg.frames) if cfg.frames else None
+    data = FitData.from_sequence(seq, cameras=cfg.cameras, frames=frames)
+    dropped = [n for n, v in zip(data.camera_names, data.visible_cameras().tolist()) if not v]
+    if dropped:
+        warnings.warn(f"camera(s) {', '.join(dropped)} never see the person and are left out", stacklevel=2)
+        data = data.select_cameras([n for n in data.camera_names if n not in dropped])
+    if data.num_cameras == 0:
+        raise InputError(cfg.sequence, "no camera sees the person in the selected frames")
+    T = data.num_frames
+    torch.manual_seed(cfg.seed)
+    body_model = load_body_model(cfg.body_model)
+    motion_prior, pose_prior = _load_priors(cfg, "cpu")
+    ctx = make_context(body_model, seq.keypoint_format, motion_prior, pose_prior, cfg.keypoint_weights,
+                       robust=cfg.robust, sigma_px=cfg.sigma_px, motion_energy=cfg.motion_energy,
+                       motion_stride=cfg.motion_stride)
+    out.mkdir(parents=True, exist_ok=True)
+    config.dump(cfg, out / "config.yaml")
+    summary: dict[str, Any] = {"sequence": str(Path(cfg.sequence).resolve()), "smartmocap_version": __version__,
+                               "frames": T, "cameras": data.camera_names, "dropped_cameras": dropped, "stages": []}
+    timings: dict[str, float] = {}
+
+    # 1 initialization (CPU), then everything on the device
+    t0 = time.time()
+    init_state, init_info = initialize(cfg, seq, data, body_model, pose_prior, motion_prior)
+    timings["init"] = time.time() - t0
+    summary["init"] = init_info
+    data = data.to(device)
+    ctx = ctx.to(device)
+    init_state = _state_to(init_state, device)
+    save_stage(out, 0, "init", _sequence_result(init_state, data, ctx, T))
+
+    # 2 chunks, batched
+    t0 = time.time()
+    L = min(cfg.chunk_length, T)
+    starts = ch.chunk_starts(T, L, min(cfg.chunk_overlap, L - 1)) if T > L else [0]
+    state = _to_chunk_worlds(_split_state(init_state, starts, L), body_model)
+    reports: list[dict] = []
+    state = _run(state, data, ctx, cfg.chunks, "chunks", cfg, reports)
+    timings["chunks"] = time.time() - t0
+    k = 1
+    save_stage(out, k, "chunks", _sequence_result(state, data, ctx, T))
+
+    # 3 hierarchical stitching
+    level = 0
+    while len(state.starts) > 1:
+        t0 = time.time()
+        level += 1
+        groups = ch.group_starts(len(state.starts), cfg.stitch_len)
+        merged = [_merge_group(state, g, data.moving, ctx.body_model, ctx.pose_prior)[0] for g in groups]
+        state = _to_chunk_worlds(_pad_states(merged), ctx.body_model) if len(merged) > 1 else merged[0]
+        if len(state.starts) > 1:
+            state = _run(state, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports)
+        timings[f"stitch{level}"] = time.time() - t0
+        k += 1
+        save_stage(out, k, f"stitch{level}", _sequence_result(state, data, ctx, T))
+
+    # 4 final
+    t0 = time.time()
+    state = _run(state, data, ctx, cfg.final, "final", cfg, reports)
+    timings["final"] = time.time() - t0
+    result = _sequence_result(state, data, ctx, T)
+    k += 1
+    save_stage(out, k, "final", result)
+    from smartmocap.io.results import save_result
+
+    save_result(out / "result.npz", result, overwrite=True)
+    summary["stages"] = reports
+    summary["timings_s"] = timings
+    summary["total_s"] = time.time() - t_start
+    summary["rollbacks"] = int(sum(r["rollbacks"] for r in reports))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return out
+
+
+def _state_to(state: State, device) -> State:
+    f = lambda x: x.to(device)  # noqa: E731
+    return State(f(state.global_orient), f(state.body_pose), f(state.pose_z), f(state.transl), f(state.betas),
+                 f(state.R_w2c), f(state.t_w2c), state.starts, state.lengths)
+
+
+def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motion_prior) -> tuple[State, dict]:
+    """Stage 1 for the cameras and frames of ``data`` -> a one-problem :class:`State` and its info."""
+    from smartmocap.fitting.init import init_from_views, init_with_cameras
+    from smartmocap.regressor.infer import regress_sequence
+
+    model = None
+    if cfg.init.weights:
+        from smartmocap.regressor.train import load_regressor
+
+        model = load_regressor(cfg.init.weights)
+    views_all, rinfo = regress_sequence(seq, model=model, use_pare=cfg.init.use_pare, body_model=body_model)
+    names = list(seq.camera_names)
+    sel = [names.index(n) for n in data.camera_names]
+    fidx = np.searchsorted(seq.frame_ids, data.frame_ids.cpu().numpy())
+    views = []
+    for c in sel:
+        v = views_all[c]
+        views.append(type(v)(global_orient_c=v.global_orient_c[fidx], transl_c=v.transl_c[fidx],
+                             body_pose=v.body_pose[fidx], betas=v.betas, up_c=v.up_c[fidx], conf=v.conf[fidx],
+                             source=v.source))
+    moving = data.moving.cpu().numpy()
+    if cfg.known_cameras:
+        R, t = _known_extrinsics(seq, data)
+        init = init_with_cameras(views, R, t, body_model, pose_prior)
+        method = "known cameras"
+    else:
+        init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
+        method = "regressor"
+    info = {"method": method, "views": {n: rinfo.views[n] for n in data.camera_names}, **init.info}
+    f = torch.float32
+    go = torch.as_tensor(init.global_orient, dtype=f)[None]
+    z = torch.as_tensor(init.pose_z, dtype=f)[None]
+    with torch.no_grad():
+        bp = pose_prior.decode_matrot(z)
+    state = State(go, bp, z, torch.as_tensor(init.transl, dtype=f)[None], torch.as_tensor(init.betas, dtype=f)[None],
+                  torch.as_tensor(init.R_w2c, dtype=f)[None], torch.as_tensor(init.t_w2c, dtype=f)[None],
+                  [0], [data.num_frames])
+    return state, info
+
+
+def _known_extrinsics(seq, data: FitData) -> tuple[np.ndarray, np.ndarray]:
+    """``(C, T, 3, 3)``, ``(C, T, 3)`` from cameras.yaml's extrinsics; InputError where one is missing."""
+    C, T = data.num_cameras, data.num_frames
+    R = np.zeros((C, T, 3, 3))
+    t = np.zeros((C, T, 3))
+    fidx = np.searchsorted(seq.frame_ids, data.frame_ids.cpu().numpy())
+    for c, name in enumerate(data.camera_names):
+        spec = seq.cameras[name]
+        if spec.R_w2c is None or spec.t_w2c is None:
+            raise InputError(Path(seq.root) / "cameras.yaml", f"camera {name} has no extrinsics (R_w2c, t_w2c); "
+                             "--known-cameras needs them for every camera")
+        Rc, tc = np.asarray(spec.R_w2c, dtype=np.float64), np.asarray(spec.t_w2c, dtype=np.float64)
+        R[c] = Rc[fidx] if Rc.ndim == 3 else Rc
+        t[c] = tc[fidx] if tc.ndim == 2 else tc
+    return R, t

@@ -1,0 +1,166 @@
+"""The variables of a fit and its energy: N independent problems (chunks) over T frames each.
+
+:class:`BodyParams` holds the person, in each problem's own world (Z-up, ground z = 0):
+``transl (N, T, 3)`` (SMPL translation), ``root6d (N, T, 6)`` (root orientation, body -> world),
+``pose_z (N, T, Z)`` (pose-VAE latent, decoded to the 21 local joint rotations), ``betas (N, 10)``.
+:class:`FitProblem` pairs them with a :class:`~smartmocap.fitting.rig.CameraRig` and evaluates
+the energy (``fitting/energies.py``) with ONE body evaluation per step
+(``BodyModel.joints_points_rotations``: joints, keypoint vertices and global rotations together)
+plus a joints-only pass at the mean shape for the motion prior (whose features are defined on
+the mean-shape body).
+
+:class:`EnergyContext` is what does not change during a fit: body model, keypoint regressor of
+the sequence's format, priors, per-keypoint weights, the reprojection settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from smartmocap.body.skeleton import FOOT_JOINTS
+from smartmocap.fitting import energies as E
+from smartmocap.fitting.rig import CameraRig
+from smartmocap.geometry.cameras import project
+from smartmocap.geometry.motion import window_features
+from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
+
+FOOT_POINT_NAMES = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
+
+
+class BodyParams(nn.Module):
+    """The person's parameters of N problems over T frames (module docstring)."""
+
+    def __init__(self, transl: Tensor, global_orient: Tensor, pose_z: Tensor, betas: Tensor):
+        super().__init__()
+        self.transl = nn.Parameter(transl.detach().clone())  # (N, T, 3)
+        self.root6d = nn.Parameter(matrix_to_rot6d(global_orient).detach().clone())  # (N, T, 6)
+        self.pose_z = nn.Parameter(pose_z.detach().clone())  # (N, T, Z)
+        self.betas = nn.Parameter(betas.detach().clone())  # (N, 10)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.transl.shape[0]), int(self.transl.shape[1])
+
+    def groups(self) -> dict[str, list[nn.Parameter]]:
+        return {"root": [self.transl, self.root6d], "pose": [self.pose_z], "betas": [self.betas]}
+
+    def decode(self, pose_vae) -> dict[str, Tensor]:
+        """``global_orient (N, T, 3, 3)``, ``body_pose (N, T, 21, 3, 3)``, ``transl (N, T, 3)``, ``betas (N, 10)``."""
+        return {"global_orient": rot6d_to_matrix(self.root6d), "body_pose": pose_vae.decode_matrot(self.pose_z),
+                "transl": self.transl, "betas": self.betas}
+
+
+@dataclass
+class EnergyContext:
+    """What stays fixed during a fit (module docstring)."""
+
+    body_model: Any
+    keypoint_regressor: Any
+    """:class:`smartmocap.body.keypoints.KeypointRegressor` of the sequence's format."""
+    motion_prior: Any
+    pose_prior: Any
+    keypoint_valid: Tensor
+    """(K,) bool: the format's points the body model provides."""
+    keypoint_weights: Tensor
+    """(K,) reprojection weight per keypoint."""
+    foot_points: Tensor
+    """(F,) indices into the keypoints of the toe/heel points (may be empty)."""
+    robust: str = "gm"
+    sigma_px: float = 50.0
+    motion_energy: str = "rec_pos"
+    motion_stride: int = 5
+    window: int = 25
+
+    def to(self, device) -> EnergyContext:
+        for k in ("keypoint_valid", "keypoint_weights", "foot_points"):
+            setattr(self, k, getattr(self, k).to(device))
+        self.body_model = self.body_model.to(device)
+        self.motion_prior = self.motion_prior.to(device)
+        self.pose_prior = self.pose_prior.to(device)
+        return self
+
+
+def make_context(body_model, fmt, motion_prior, pose_prior, keypoint_weights: dict[str, float], **kw) -> EnergyContext:
+    """An :class:`EnergyContext` for keypoint format ``fmt`` (a ``KeypointFormat``)."""
+    from smartmocap.body.keypoints import KeypointRegressor
+
+    reg = KeypointRegressor(body_model, fmt)
+    valid = torch.as_tensor(np.array([s != "none" for s in reg.sources]))
+    unknown = [k for k in keypoint_weights if k not in fmt.names]
+    if unknown:
+        from smartmocap.errors import InputError
+
+        raise InputError(None, f"keypoint_weights name(s) {unknown} not in format {fmt.name} ({', '.join(fmt.names)})")
+    w = torch.tensor([float(keypoint_weights.get(n, 1.0)) for n in fmt.names])
+    feet = torch.tensor([i for i, n in enumerate(fmt.names) if n in FOOT_POINT_NAMES and bool(valid[i])], dtype=torch.long)
+    return EnergyContext(body_model, reg, motion_prior, pose_prior, valid, w, feet, **kw)
+
+
+class FitProblem(nn.Module):
+    """Body + cameras of N problems; :meth:`energy` returns ``(total (N,), terms)``."""
+
+    def __init__(self, body: BodyParams, rig: CameraRig):
+        super().__init__()
+        self.body = body
+        self.rig = rig
+
+    def groups(self) -> dict[str, list[nn.Parameter]]:
+        g = self.body.groups()
+        g["cameras"] = list(self.rig.rotation_parameters()) + list(self.rig.center_parameters())
+        g["focal"] = list(self.rig.focal_parameters())
+        return g
+
+    def posed(self, ctx: EnergyContext) -> dict[str, Tensor]:
+        """One body evaluation: ``joints (N, T, 22, 3)``, ``kp3d (N, T, K, 3)`` (0 where the body has no
+        counterpart), ``R_global (N, T, 22, 3, 3)``, and the decoded parameters."""
+        p = self.body.decode(ctx.pose_prior)
+        bm = ctx.body_model
+        joints, points, R_g = bm.joints_points_rotations(p["betas"][:, None], p["global_orient"], p["body_pose"],
+                                                         p["transl"], ctx.keypoint_regressor.vertex_ids)
+        kp = ctx.keypoint_regressor(joints, points)
+        kp = torch.where(ctx.keypoint_valid[:, None], kp, torch.zeros_like(kp))
+        return {**p, "joints": joints, "kp3d": kp, "R_global": R_g}
+
+    def energy(self, data, ctx: EnergyContext, weights: E.EnergyWeights, posed: dict[str, Tensor] | None = None
+               ) -> tuple[Tensor, dict[str, Tensor]]:
+        """Total ``(N,)`` and the unweighted terms ``{name: (N,)}``. ``data``: a chunked
+        :class:`~smartmocap.fitting.data.FitData` (``kp2d (N, C, T, K, 2)``, ``conf (N, C, T, K)``)."""
+        posed = posed if posed is not None else self.posed(ctx)
+        R, t = self.rig()  # (N, C, T, 3, 3), (N, C, T, 3)
+        K = self.rig.intrinsics()  # (N, C, 3, 3)
+        kp = posed["kp3d"][:, None]  # (N, 1, T, K, 3)
+        uv, depth = project(kp, R, t, K[:, :, None], data.dist[None, :, None])
+        conf = data.conf * ctx.keypoint_valid
+        terms: dict[str, Tensor] = {}
+        w = weights
+        terms["2d"] = E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, ctx.sigma_px, depth)
+        if w.w_motion:
+            T = posed["joints"].shape[1]
+            if T >= ctx.window:
+                zeros = torch.zeros_like(posed["betas"])[:, None]
+                mean_joints = ctx.body_model(zeros, posed["global_orient"], posed["body_pose"], posed["transl"],
+                                             return_vertices=False).joints[..., :22, :]
+                stride = 1 if T == ctx.window else ctx.motion_stride
+                feats = window_features(mean_joints, posed["R_global"], ctx.window, stride)
+                terms["motion"] = E.motion_prior(feats, ctx.motion_prior, ctx.motion_energy)
+        if w.w_pose:
+            terms["pose"] = E.pose_prior(self.body.pose_z)
+        if w.w_betas:
+            terms["betas"] = E.betas_prior(posed["betas"])
+        if w.w_joint_smooth:
+            terms["joint_smooth"] = E.joint_smoothness(posed["joints"])
+        centers = self.rig.centers_w()
+        if w.w_cam_orient_smooth or w.w_cam_pos_smooth:
+            terms["cam_orient_smooth"], terms["cam_pos_smooth"] = E.camera_smoothness(R, centers, self.rig.moving)
+        if w.w_ground:
+            feet = torch.cat([posed["joints"][..., list(FOOT_JOINTS), :], posed["kp3d"][..., ctx.foot_points, :]], -2)
+            terms["ground"] = E.ground_penetration(feet)
+        if w.w_cam_ground:
+            terms["cam_ground"] = E.camera_ground_penetration(centers)
+        total, _ = E.total_energy(terms, w)
+        return total, terms

@@ -1,0 +1,168 @@
+"""ONE generic runner for every optimization phase of every stage (config-driven).
+
+:func:`run_stage` runs a :class:`~smartmocap.fitting.config.StageConfig`'s phases in order on a
+:class:`~smartmocap.fitting.problem.FitProblem` of N batched problems. Per phase:
+
+- only the phase's ``free`` variable groups get gradients (``requires_grad`` off for the rest);
+  ``anchor_first_root`` zeroes the gradient of frame 0's root translation and orientation;
+- Adam (two learning rates: cameras, body) or L-BFGS with a strong-Wolfe line search, on the sum
+  of the N problems' energies (they share no variables, so each one's gradient is its own);
+- every ``CHECK_EVERY`` steps one host sync reads the energies: a NaN/inf energy restores the
+  last good state and halves the learning rates (a *rollback*, reported; after
+  ``MAX_ROLLBACKS`` the phase stops at the good state); the phase stops early when the total
+  improved by less than ``tol`` (relative) over ``patience`` steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+from smartmocap.fitting.config import PhaseConfig, StageConfig
+from smartmocap.fitting.problem import EnergyContext, FitProblem
+
+CHECK_EVERY = 10
+MAX_ROLLBACKS = 4
+
+
+@dataclass
+class PhaseReport:
+    """What one phase did (summary.json)."""
+
+    stage: str
+    phase: str
+    iters: int
+    seconds: float
+    energy_start: list[float]
+    energy_end: list[float]
+    terms_end: dict[str, list[float]] = field(default_factory=dict)
+    rollbacks: int = 0
+    stopped_early: bool = False
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _set_trainable(problem: FitProblem, free: set[str]) -> list[torch.nn.Parameter]:
+    groups = problem.groups()
+    for name, params in groups.items():
+        for p in params:
+            p.requires_grad_(name in free)
+    return [p for name in free for p in groups.get(name, [])]
+
+
+def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig):
+    total, terms = problem.energy(data, ctx, phase.weights)
+    return total, terms
+
+
+def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, stage: str = "",
+              fixed_cameras: bool = False, progress: bool = False) -> PhaseReport:
+    """Run one phase in place on ``problem`` (module docstring)."""
+    free = set(phase.free)
+    if fixed_cameras:
+        free -= {"cameras", "focal"}
+    params = _set_trainable(problem, free)
+    t0 = time.time()
+    with torch.no_grad():
+        e0, _ = _evaluate(problem, data, ctx, phase)
+    report = PhaseReport(stage, phase.name, 0, 0.0, e0.tolist(), e0.tolist())
+    if not params or phase.iters == 0:
+        report.seconds = time.time() - t0
+        return report
+    groups = problem.groups()
+    anchor = phase.anchor_first_root and "root" in free
+    anchored = [problem.body.transl, problem.body.root6d] if anchor else []
+
+    def mask_grads() -> None:
+        for p in anchored:
+            if p.grad is not None:
+                p.grad[:, 0] = 0.0
+
+    cam_params = [p for g in ("cameras", "focal") if g in free for p in groups[g]]
+    body_params = [p for g in ("root", "pose", "betas") if g in free for p in groups[g]]
+    scale = 1.0
+
+    def make_optimizer():
+        if phase.optimizer == "lbfgs":
+            return torch.optim.LBFGS(params, lr=phase.lr_lbfgs * scale, max_iter=phase.lbfgs_inner,
+                                     line_search_fn="strong_wolfe", history_size=20)
+        pg = []
+        if cam_params:
+            pg.append({"params": cam_params, "lr": phase.lr_cameras * scale})
+        if body_params:
+            pg.append({"params": body_params, "lr": phase.lr_body * scale})
+        return torch.optim.Adam(pg)
+
+    opt = make_optimizer()
+    good = copy.deepcopy(problem.state_dict())
+    best_hist: list[float] = [float(e0.sum())]
+    pbar = None
+    if progress:
+        from tqdm import tqdm
+
+        pbar = tqdm(total=phase.iters, desc=f"{stage} {phase.name}", unit="it", leave=False, dynamic_ncols=True)
+    it = 0
+    while it < phase.iters:
+        if phase.optimizer == "lbfgs":
+            def closure():
+                opt.zero_grad(set_to_none=True)
+                total, _ = _evaluate(problem, data, ctx, phase)
+                loss = total.sum()
+                loss.backward()
+                mask_grads()
+                return loss
+
+            opt.step(closure)
+        else:
+            opt.zero_grad(set_to_none=True)
+            total, _ = _evaluate(problem, data, ctx, phase)
+            total.sum().backward()
+            mask_grads()
+            opt.step()
+        it += 1
+        if pbar is not None:
+            pbar.update(1)
+        if it % CHECK_EVERY == 0 or it == phase.iters:
+            with torch.no_grad():
+                e, _ = _evaluate(problem, data, ctx, phase)
+            value = float(e.sum())  # the host sync
+            if not math.isfinite(value):
+                problem.load_state_dict(good)
+                report.rollbacks += 1
+                if report.rollbacks > MAX_ROLLBACKS:
+                    break
+                scale *= 0.5
+                opt = make_optimizer()
+                continue
+            good = copy.deepcopy(problem.state_dict())
+            best_hist.append(value)
+            if pbar is not None:
+                pbar.set_postfix(energy=f"{value:.4g}", refresh=False)
+            span = max(1, phase.patience // CHECK_EVERY)
+            if phase.tol > 0 and len(best_hist) > span:
+                old = best_hist[-1 - span]
+                if old - value < phase.tol * max(abs(old), 1e-12):
+                    report.stopped_early = True
+                    break
+    if pbar is not None:
+        pbar.close()
+    for p in problem.parameters():
+        p.requires_grad_(True)
+    with torch.no_grad():
+        e1, terms = _evaluate(problem, data, ctx, phase)
+    report.iters = it
+    report.seconds = time.time() - t0
+    report.energy_end = e1.tolist()
+    report.terms_end = {k: v.detach().reshape(-1).tolist() for k, v in terms.items()}
+    return report
+
+
+def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,
+              fixed_cameras: bool = False, progress: bool = False) -> list[PhaseReport]:
+    """Every phase of ``stage_cfg`` in order; returns their reports."""
+    return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress) for ph in stage_cfg.phases]
