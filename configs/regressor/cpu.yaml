@@ -19,7 +19,7 @@ net:
 window: 64
 windows_per_clip: 4
 val_windows_per_clip: 4
-epochs: 30
+epochs: 16
 batch_size: 64
 lr: 1.0e-3
 min_lr: 2.0e-5

@@ -16,10 +16,8 @@ calibrated oracle). The default settings are configs/fit/default.yaml.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 HELP = "fit SMPL motion and the cameras' poses to a sequence folder's keypoints"
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "fitting" / "default.yaml"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,13 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from smartmocap import config
+    from smartmocap.fitting.config import DEFAULT_CONFIG_FILE
     from smartmocap.fitting.fit import fit
 
     implied = {"sequence": args.sequence_arg}
     if args.cameras_arg:
         implied["cameras"] = [c.strip() for c in args.cameras_arg.split(",") if c.strip()]
     if args.config is None:
-        args.config = DEFAULT_CONFIG
+        args.config = DEFAULT_CONFIG_FILE
     cfg = config.resolve(args, implied=implied)
     cfg.validate(args.config)
     out = fit(cfg)

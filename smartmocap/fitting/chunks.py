@@ -334,7 +334,8 @@ def ground_transform(points_a: Tensor, points_b: Tensor, weights: Tensor | None 
 
 
 def chain_to_first(joints: Tensor | Sequence[Tensor], starts: Sequence[int] | Tensor,
-                   joint_weights: Tensor | None = None) -> tuple[Tensor, Tensor]:
+                   joint_weights: Tensor | None = None, anchors: Tensor | None = None,
+                   anchor_weights: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Ground-plane transforms taking every chunk's world into the first chunk's world.
 
     ``joints (N, L, J, 3)`` (or ``[(L_i, J, 3)]``): each chunk's joints in its own world;
@@ -347,6 +348,12 @@ def chain_to_first(joints: Tensor | Sequence[Tensor], starts: Sequence[int] | Te
     composed, ``T_i = T_{i-1} o T_{i-1 <- i}`` (equivalent to aligning onto chunk ``i - 1``'s
     already transformed overlap: the least-squares cost is invariant under a common rigid motion).
     Raises ValueError when two consecutive chunks share no frame.
+
+    ``anchors (N, A, 3)``: optional points that are the same physical point in every chunk (the
+    fitter's static camera centres), each chunk's estimate in its own world; they join each
+    pairwise alignment with ``anchor_weights (N, A)`` (a pair's weight: the product of the two
+    chunks' weights, times the number of overlap joints, so 1 weighs an anchor like all joints of
+    the overlap together).
     """
     starts_l = _as_starts(starts)
     chunk_list = _as_list(joints)
@@ -370,6 +377,13 @@ def chain_to_first(joints: Tensor | Sequence[Tensor], starts: Sequence[int] | Te
         a = prev[off:off + o].reshape(-1, 3)
         b = cur[:o].reshape(-1, 3)
         w = None if joint_weights is None else joint_weights.to(ref.dtype).expand(o, J).reshape(-1)
+        if anchors is not None:
+            aw = torch.ones(anchors.shape[:2], dtype=ref.dtype, device=ref.device) if anchor_weights is None \
+                else anchor_weights.to(ref.dtype)
+            w = torch.ones(a.shape[0], dtype=ref.dtype, device=ref.device) if w is None else w
+            w = torch.cat([w, aw[i - 1] * aw[i] * float(a.shape[0])])
+            a = torch.cat([a, anchors[i - 1].to(ref.dtype)])
+            b = torch.cat([b, anchors[i].to(ref.dtype)])
         R_rel, t_rel = ground_transform(a, b, w)
         Rs.append(Rs[-1] @ R_rel)
         ts.append(Rs[-2] @ t_rel + ts[-1])
@@ -478,8 +492,8 @@ def _flatten_motions(motion: ChunkMotion | Sequence[ChunkMotion]) -> list[ChunkM
 
 
 def stitch(motion: ChunkMotion | Sequence[ChunkMotion], starts: Sequence[int] | Tensor, num_frames: int | None,
-           pelvis_rest: Tensor, *, blend: Blend = "linear",
-           joint_weights: Tensor | None = None) -> tuple[ChunkMotion, Tensor, Tensor]:
+           pelvis_rest: Tensor, *, blend: Blend = "linear", joint_weights: Tensor | None = None,
+           anchors: Tensor | None = None, anchor_weights: Tensor | None = None) -> tuple[ChunkMotion, Tensor, Tensor]:
     """Stitch chunks (one group) into one sequence in the first chunk's world.
 
     ``motion``: a :class:`ChunkMotion` of ``N`` chunks, or a sequence of them (their chunks in
@@ -490,7 +504,7 @@ def stitch(motion: ChunkMotion | Sequence[ChunkMotion], starts: Sequence[int] | 
     ``pelvis_rest (N, 3)``: each chunk's rest pelvis ``J_rest_pelvis(betas)``.
 
     Returns ``(merged, R (N, 3, 3), t (N, 3))``: ``R, t`` from :func:`chain_to_first` on the joints
-    (``joint_weights (J,)`` optional) map each chunk's world into the first chunk's; ``merged`` is
+    (``joint_weights (J,)``, ``anchors``, ``anchor_weights`` optional) map each chunk's world into the first chunk's; ``merged`` is
     a ``ChunkMotion`` with ``N = 1`` over frames ``starts[0] .. starts[0] + num_frames``:
 
     - the transformed chunks (:func:`transform_motion`) blended over the overlaps (``blend``);
@@ -515,7 +529,7 @@ def stitch(motion: ChunkMotion | Sequence[ChunkMotion], starts: Sequence[int] | 
     if num_frames is not None and int(num_frames) != span:
         raise ValueError(f"num_frames = {num_frames}, but the chunks (starts {starts_l}, lengths {lengths}) "
                          f"span {span} frames")
-    R, t = chain_to_first(joints, rel, joint_weights)
+    R, t = chain_to_first(joints, rel, joint_weights, anchors, anchor_weights)
 
     moved, k = [], 0
     for m in motions:

@@ -12,6 +12,7 @@ root, (c) everything but frame 0's root.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from smartmocap.errors import InputError
@@ -122,8 +123,6 @@ class FitConfig:
     """Stage 3: after each stitching round."""
     final: StageConfig = field(default_factory=StageConfig)
     """Stage 4: the whole sequence."""
-    output_rows: Literal["input", "fps30"] = "input"
-    """Rows of result.npz: every input frame, or the 30 fps grid the prior saw."""
     overwrite: bool = False
     """Replace an existing result in ``out``."""
     resume: bool = False
@@ -168,3 +167,16 @@ def parse_frames(text: str, source=None) -> slice:
         return slice(int(a) if a.strip() else None, int(b) if b.strip() else None)
     except ValueError:
         raise InputError(source, f"frames must look like A:B (e.g. 0:300), got {text!r}") from None
+
+
+DEFAULT_CONFIG_FILE = Path(__file__).resolve().parent / "default.yaml"
+"""The default schedule (``configs/fit/default.yaml`` links to it)."""
+
+
+def default_fit_config(sequence: str = "", out: str = "", **overrides) -> FitConfig:
+    """The default schedule with ``sequence``, ``out`` and any other field overridden."""
+    from smartmocap import config
+
+    cfg = config.load(FitConfig, DEFAULT_CONFIG_FILE, overrides={"sequence": sequence, "out": out, **overrides})
+    cfg.validate(DEFAULT_CONFIG_FILE)
+    return cfg

@@ -1,14 +1,16 @@
 """``smartmocap fit``: the whole method on one sequence, stage by stage, results saved after each.
 
 1. **Initialize** (``fitting/init.py``): per-view estimates (keypoint regressor, or PARE where
-   ``regressor/<camera>/`` holds it) placed in one ground-aligned world; or, with
-   ``known_cameras``, the body placed in the calibrated cameras' world.
+   ``regressor/<camera>/`` holds it) placed in one ground-aligned world through the body they
+   share; with two or more static cameras (``init.method: auto``) the cameras' relative poses come
+   from multi-view geometry on the keypoints (``fitting/mvg.py``) and the views give the up
+   direction and the body; with ``known_cameras``, the body is placed in the calibrated world.
 2. **Chunks**: the sequence is cut into ``chunk_length``-frame chunks overlapping by
    ``chunk_overlap`` (``fitting/chunks.py``); each chunk is moved into the ground frame of its
    own first frame (the paper: "treats the starting of each chunk as the origin") and ALL chunks
    are optimized together as one batched problem (``FitConfig.chunks`` phases).
 3. **Stitch**: ``stitch_len`` neighbouring chunks at a time are aligned by the ground-plane
-   transform of their overlaps and merged (a static camera seen by several chunks becomes one
+   transform of their overlaps' joints and their static cameras' centres and merged (a static camera seen by several chunks becomes one
    pose: chordal mean and median centre), then optimized (``FitConfig.stitched``), until one
    sequence remains.
 4. **Final**: the whole sequence (``FitConfig.final``).
@@ -117,8 +119,12 @@ def _split_state(seq_state: State, starts: list[int], L: int) -> State:
                  s.betas.expand(len(starts), -1).clone(), cut(s.R_w2c, 2), cut(s.t_w2c, 2), list(starts), [L] * len(starts))
 
 
-def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model, pose_vae) -> tuple[State, int, int]:
-    """Stitch problems ``idx`` of ``state`` into one (module docstring, step 3): ``(state N=1, first, length)``."""
+def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model, pose_vae,
+                 seen: torch.Tensor | None = None) -> tuple[State, int, int]:
+    """Stitch problems ``idx`` of ``state`` into one (module docstring, step 3): ``(state N=1, first, length)``.
+
+    Neighbours are aligned by their overlap's joints and their static camera centres (each weighted
+    by ``seen (N, C)``, the fraction of the problem's frames in which the camera sees the person)."""
     with torch.no_grad():
         sub_len = [state.lengths[i] for i in idx]
         motions = []
@@ -130,7 +136,13 @@ def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model,
                                           state.betas[i:i + 1]))
         starts = [state.starts[i] for i in idx]
         pr = _rest_pelvis(body_model, state.betas[idx])
-        merged, R, t = ch.stitch(motions, starts, None, pr)
+        st = ~moving
+        anchors = anchor_w = None
+        if bool(st.any()):  # static camera centres: the same point in every chunk's world
+            R0, t0 = state.R_w2c[idx][:, st, 0], state.t_w2c[idx][:, st, 0]  # (G, Cs, 3, 3), (G, Cs, 3)
+            anchors = -(R0.transpose(-1, -2) @ t0[..., None])[..., 0]
+            anchor_w = None if seen is None else seen[idx][:, st].to(anchors.dtype)
+        merged, R, t = ch.stitch(motions, starts, None, pr, anchors=anchors, anchor_weights=anchor_w)
         span = merged.length
         rel = [s - starts[0] for s in starts]
         # cameras of each chunk into the group's world
@@ -145,7 +157,6 @@ def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model,
         # static cameras: one pose over the group
         from smartmocap.fitting.rig import average_rotations, median_centers
 
-        st = ~moving
         if bool(st.any()):
             R_static = average_rotations(R_m[st])  # (Cs, 3, 3)
             c_static = median_centers(c_m[st])  # (Cs, 3)
@@ -221,6 +232,49 @@ def _run(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig
     return _state_from_problem(problem, ctx, state.starts, state.lengths)
 
 
+RESUME_IGNORED = ("resume", "overwrite", "progress")
+"""Config keys that may differ between an interrupted fit and its ``--resume``."""
+
+
+def _save_state(out: Path, index: int, name: str, state: State, reports: list[dict], timings: dict) -> None:
+    """``stages/<index>_<name>.state.pt``: what ``--resume`` continues from (written atomically)."""
+    import os
+
+    path = out / "stages" / f"{index}_{name}.state.pt"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: getattr(state, k).detach().cpu() for k in ("global_orient", "body_pose", "pose_z", "transl", "betas",
+                                                             "R_w2c", "t_w2c")}
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"state": tensors, "starts": state.starts, "lengths": state.lengths, "reports": reports,
+                "timings": timings}, tmp)
+    os.replace(tmp, path)
+
+
+def _load_state(out: Path, index: int, name: str, device) -> tuple[State, list[dict], dict] | None:
+    path = out / "stages" / f"{index}_{name}.state.pt"
+    if not path.is_file():
+        return None
+    d = torch.load(path, map_location=device, weights_only=True)
+    st = d["state"]
+    state = State(st["global_orient"], st["body_pose"], st["pose_z"], st["transl"], st["betas"], st["R_w2c"],
+                  st["t_w2c"], list(d["starts"]), list(d["lengths"]))
+    return state, list(d["reports"]), dict(d["timings"])
+
+
+def _check_resumable(cfg: FitConfig, out: Path) -> None:
+    """InputError unless ``out/config.yaml`` is the same fit as ``cfg`` (but for RESUME_IGNORED)."""
+    prev = out / "config.yaml"
+    if not prev.is_file():
+        raise InputError(prev, "nothing to resume: no config.yaml of an earlier fit in the output folder")
+    old = config.load(FitConfig, prev)
+    a = {k: v for k, v in config.to_dict(old).items() if k not in RESUME_IGNORED}
+    b = {k: v for k, v in config.to_dict(cfg).items() if k not in RESUME_IGNORED}
+    if a != b:
+        diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise InputError(prev, f"the earlier fit used other settings ({', '.join(diff)}); resume it with the same "
+                         "settings, or start anew with --overwrite")
+
+
 def fit(cfg: FitConfig) -> Path:
     """Fit ``cfg.sequence`` into ``cfg.out`` (module docstring); returns the output folder."""
     cfg.validate()
@@ -230,7 +284,9 @@ def fit(cfg: FitConfig) -> Path:
     if out.exists() and not out.is_dir():
         raise InputError(out, "output path exists and is not a folder")
     if (out / "result.npz").exists() and not (cfg.overwrite or cfg.resume):
-        raise InputError(out / "result.npz", "already exists (pass --overwrite to replace it)")
+        raise InputError(out / "result.npz", "already exists (pass --overwrite to replace it, --resume to continue)")
+    if cfg.resume:
+        _check_resumable(cfg, out)
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise InputError(None, f"device {cfg.device!r} requested but CUDA is not available")
     device = torch.device(cfg.device)
@@ -254,54 +310,69 @@ def fit(cfg: FitConfig) -> Path:
     ctx = make_context(body_model, seq.keypoint_format, motion_prior, pose_prior, cfg.keypoint_weights,
                        robust=cfg.robust, sigma_px=cfg.sigma_px, motion_energy=cfg.motion_energy,
                        motion_stride=cfg.motion_stride)
+    if cfg.overwrite and not cfg.resume and (out / "stages").is_dir():
+        for f in (out / "stages").glob("*"):
+            f.unlink()
     out.mkdir(parents=True, exist_ok=True)
     config.dump(cfg, out / "config.yaml")
     summary: dict[str, Any] = {"sequence": str(Path(cfg.sequence).resolve()), "smartmocap_version": __version__,
-                               "frames": T, "cameras": data.camera_names, "dropped_cameras": dropped, "stages": []}
+                               "frames": T, "cameras": data.camera_names, "dropped_cameras": dropped}
+    reports: list[dict] = []
     timings: dict[str, float] = {}
+    resumed_from = None
+
+    def step(k: int, name: str, compute):
+        """Run stage ``k`` (or load it when resuming), save its result and state."""
+        nonlocal reports, timings, resumed_from
+        if cfg.resume:
+            loaded = _load_state(out, k, name, device)
+            if loaded is not None:
+                resumed_from = f"{k}_{name}"
+                st, reports, timings = loaded
+                return st
+        t0 = time.time()
+        st = compute()
+        timings[name] = time.time() - t0
+        save_stage(out, k, name, _sequence_result(st, data, ctx, T))
+        _save_state(out, k, name, st, reports, timings)
+        return st
 
     # 1 initialization (CPU), then everything on the device
-    t0 = time.time()
-    init_state, init_info = initialize(cfg, seq, data, body_model, pose_prior, motion_prior)
-    timings["init"] = time.time() - t0
-    summary["init"] = init_info
+    init_info: dict = {}
+
+    def do_init():
+        st, info = initialize(cfg, seq, data_cpu, body_model, pose_prior, motion_prior)
+        init_info.update(info)
+        return _state_to(st, device)
+
+    data_cpu = data
     data = data.to(device)
     ctx = ctx.to(device)
-    init_state = _state_to(init_state, device)
-    save_stage(out, 0, "init", _sequence_result(init_state, data, ctx, T))
+    state = step(0, "init", do_init)
+    summary["init"] = init_info or "resumed"
 
     # 2 chunks, batched
-    t0 = time.time()
     L = min(cfg.chunk_length, T)
     starts = ch.chunk_starts(T, L, min(cfg.chunk_overlap, L - 1)) if T > L else [0]
-    state = _to_chunk_worlds(_split_state(init_state, starts, L), body_model)
-    reports: list[dict] = []
-    state = _run(state, data, ctx, cfg.chunks, "chunks", cfg, reports)
-    timings["chunks"] = time.time() - t0
-    k = 1
-    save_stage(out, k, "chunks", _sequence_result(state, data, ctx, T))
-
+    state = step(1, "chunks", lambda: _run(_to_chunk_worlds(_split_state(state, starts, L), ctx.body_model), data, ctx,
+                                           cfg.chunks, "chunks", cfg, reports))
     # 3 hierarchical stitching
-    level = 0
+    k, level = 1, 0
     while len(state.starts) > 1:
-        t0 = time.time()
-        level += 1
-        groups = ch.group_starts(len(state.starts), cfg.stitch_len)
-        merged = [_merge_group(state, g, data.moving, ctx.body_model, ctx.pose_prior)[0] for g in groups]
-        state = _to_chunk_worlds(_pad_states(merged), ctx.body_model) if len(merged) > 1 else merged[0]
-        if len(state.starts) > 1:
-            state = _run(state, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports)
-        timings[f"stitch{level}"] = time.time() - t0
-        k += 1
-        save_stage(out, k, f"stitch{level}", _sequence_result(state, data, ctx, T))
+        k, level = k + 1, level + 1
 
+        def do_stitch(state=state, level=level):
+            groups = ch.group_starts(len(state.starts), cfg.stitch_len)
+            merged = [_merge_group(state, g, data.moving, ctx.body_model, ctx.pose_prior)[0] for g in groups]
+            if len(merged) == 1:
+                return merged[0]
+            st = _to_chunk_worlds(_pad_states(merged), ctx.body_model)
+            return _run(st, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports)
+
+        state = step(k, f"stitch{level}", do_stitch)
     # 4 final
-    t0 = time.time()
-    state = _run(state, data, ctx, cfg.final, "final", cfg, reports)
-    timings["final"] = time.time() - t0
+    state = step(k + 1, "final", lambda: _run(state, data, ctx, cfg.final, "final", cfg, reports))
     result = _sequence_result(state, data, ctx, T)
-    k += 1
-    save_stage(out, k, "final", result)
     from smartmocap.io.results import save_result
 
     save_result(out / "result.npz", result, overwrite=True)
@@ -309,6 +380,7 @@ def fit(cfg: FitConfig) -> Path:
     summary["timings_s"] = timings
     summary["total_s"] = time.time() - t_start
     summary["rollbacks"] = int(sum(r["rollbacks"] for r in reports))
+    summary["resumed_from"] = resumed_from
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return out
 
@@ -340,14 +412,35 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
                              body_pose=v.body_pose[fidx], betas=v.betas, up_c=v.up_c[fidx], conf=v.conf[fidx],
                              source=v.source))
     moving = data.moving.cpu().numpy()
+    extra: dict = {}
+    static_seen = int((~moving & data.visible_cameras().cpu().numpy()).sum())
+    use_mvg = cfg.init.method == "mvg" or (cfg.init.method == "auto" and static_seen >= 2)
     if cfg.known_cameras:
         R, t = _known_extrinsics(seq, data)
         init = init_with_cameras(views, R, t, body_model, pose_prior)
         method = "known cameras"
+    elif use_mvg:
+        from smartmocap.fitting.init import init_from_mvg
+        from smartmocap.fitting.mvg import relative_cameras
+
+        if static_seen < 2:
+            raise InputError(cfg.sequence, f"init.method mvg needs two or more static cameras that see the person "
+                             f"({static_seen} do)")
+        kp = torch.cat([data.kp2d, data.conf[..., None]], -1).cpu().numpy()
+        mv = relative_cameras(kp, data.K.cpu().numpy(), data.dist.cpu().numpy(), moving,
+                              rng=np.random.default_rng(cfg.seed), keypoint_format=data.keypoint_format)
+        extra = {"mvg_reprojection_px": [float(x) for x in mv.reprojection_px], "mvg_ok": mv.ok.tolist(),
+                 "mvg_scale": str(mv.info.get("scale"))}
+        if mv.ok.all():
+            init = init_from_mvg(views, mv.R_w2c, mv.t_w2c, moving, body_model, pose_prior, data.fps)
+            method = "mvg"
+        else:  # a camera multi-view geometry could not place: the regressor places all
+            init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
+            method = "regressor (mvg could not place every camera)"
     else:
         init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
         method = "regressor"
-    info = {"method": method, "views": {n: rinfo.views[n] for n in data.camera_names}, **init.info}
+    info = {"method": method, "views": {n: rinfo.views[n] for n in data.camera_names}, **init.info, **extra}
     f = torch.float32
     go = torch.as_tensor(init.global_orient, dtype=f)[None]
     z = torch.as_tensor(init.pose_z, dtype=f)[None]

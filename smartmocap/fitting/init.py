@@ -303,7 +303,7 @@ def init_with_cameras(views: list[ViewEstimate], R_w2c: np.ndarray, t_w2c: np.nd
     """Stage 1 with known cameras (``R_w2c (C, T, 3, 3)``, ``t_w2c (C, T, 3)``, the calibrated
     oracle): the body's root orientation and pelvis per frame from every view through its camera,
     in the cameras' world (left as it is)."""
-    C, T = len(views), views[0].num_frames
+    C = len(views)
     conf = np.stack([np.nan_to_num(v.conf) for v in views]).astype(np.float64)
     Rb = np.stack([v.global_orient_c for v in views]).astype(np.float64)
     P = np.stack([v.transl_c for v in views]).astype(np.float64)
@@ -319,3 +319,36 @@ def init_with_cameras(views: list[ViewEstimate], R_w2c: np.ndarray, t_w2c: np.nd
     return SequenceInit(np.asarray(R_w2c, dtype=np.float64), np.asarray(t_w2c, dtype=np.float64), R_w, p_w - rest_pelvis,
                         _mean_pose_latent(views, conf, pose_vae), np.zeros(10), cams,
                         {"reference_camera": None, "frames_without_estimate": int((~seen_r).sum())})
+
+
+def rotation_to_z(g: np.ndarray) -> np.ndarray:
+    """The smallest rotation ``R (3, 3)`` with ``R @ unit(g) = +Z``."""
+    g = _unit(np.asarray(g, dtype=np.float64))
+    z = np.array([0.0, 0.0, 1.0])
+    v, c = np.cross(g, z), float(g @ z)
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
+def init_from_mvg(views: list[ViewEstimate], R_w2c: np.ndarray, t_w2c: np.ndarray, moving: np.ndarray, body_model,
+                  pose_vae, fps: float = 30.0) -> SequenceInit:
+    """Stage 1 from multi-view geometry (``fitting/mvg.py``: the cameras' relative poses from the
+    keypoints, metric through the body's limb lengths) plus the views: the world's up is the
+    regressed up direction averaged over the static cameras and frames, the body is placed through
+    the cameras (:func:`init_with_cameras`), then the floor and the ground frame (:func:`to_ground_frame`)."""
+    conf = np.stack([np.nan_to_num(v.conf) for v in views]).astype(np.float64)
+    U = np.stack([v.up_c for v in views]).astype(np.float64)
+    g = np.zeros(3)
+    for c in np.flatnonzero(~np.asarray(moving, dtype=bool)):
+        fr = conf[c] > 0
+        if fr.any():
+            g += (conf[c, fr, None] * np.einsum("tji,tj->ti", R_w2c[c, fr], U[c, fr])).sum(0)  # R^T up_c
+    if np.linalg.norm(g) < 1e-9:
+        raise ValueError("no static view has an up-direction estimate")
+    Rg = rotation_to_z(g)
+    R2 = np.einsum("ctij,kj->ctik", R_w2c, Rg)  # the same cameras in the gravity-aligned world
+    init = init_with_cameras(views, R2, t_w2c, body_model, pose_vae)
+    init.info.update({"up_from_static_views": True})
+    return to_ground_frame(init, body_model, pose_vae, fps)

@@ -19,13 +19,20 @@ classical structure from motion on it, with known intrinsics:
    ``loss="soft_l1"``, ``f_scale`` in pixels, sparse Jacobian via ``jac_sparsity``; at most
    ``ba_max_points`` points, drawn with ``rng``, so its cost is bounded); then every point is
    re-triangulated with the refined cameras.
-5. **Moving cameras**, per frame: PnP-RANSAC against that frame's points triangulated by the
-   static cameras; then a second pass against points triangulated by every *other* placed camera
-   (static and moving frames), which also places frames that only one static camera sees.
-   Frames with fewer than ``min_frame_points`` inlier points are not measured: their pose is
-   **interpolated** over time from the measured frames (slerp of the rotation, linear camera
-   centre; held at the nearest measured frame before the first / after the last one).
-   ``info["frame_ok"] (C, T)`` says which frames were measured.
+5. **Moving cameras.** Per frame, PnP-RANSAC against that frame's points triangulated by the
+   static cameras; with several moving cameras, a second pass fills the frames still missing
+   against points triangulated by every *other* placed camera (static and the other moving cameras'
+   frames), which places frames that only one static camera sees. Then all frames of the camera are
+   refined together (:func:`_smooth_track`): robust reprojection error plus small penalties on the
+   second differences of its rotation (``smooth_rot``) and centre (``smooth_pos``), which removes
+   the rotation/translation ambiguity of a small, distant body (single-frame PnP: ~2 deg even
+   with exact 3D points; refined: ~0.3-0.5 deg on the synthetic rigs). ``smooth_rot = smooth_pos = 0``
+   keeps the per-frame PnP poses.
+   Frames without ``min_frame_points`` supporting points are not measured: their pose is
+   **interpolated** over time from the measured frames (by the smoothness terms inside the span of
+   measured frames, which is a slerp / linear centre when smoothing is off; held at the first /
+   last measured pose before / after it). ``info["frame_ok"] (C, T)`` says which frames were
+   measured; a moving camera with no measured frame is not ``ok`` (NaN poses).
 
 The result is in the frame of the reference camera (its pose is the identity, zero translation),
 up to one global scale (``info["scale"]`` says which):
@@ -34,9 +41,10 @@ up to one global scale (``info["scale"]`` says which):
   of upper arms, forearms, thighs and shins equals nominal adult lengths (``NOMINAL_LIMB_M``), so
   the scene is roughly metric (to the subject's size, ~10 %);
 - ``scale="baseline"`` (the default without a format, and the fallback when no limb can be
-  measured): the reference camera's centre is at distance 1 from its initial partner's.
+  measured): the reference camera's centre is at distance 1 from the centre of the other camera
+  of the initial pair (``info["scale"]["pair"]``).
 
-The vertical, the ground and a body-consistent scale are not this module's business (the fitter
+The vertical, the ground and the subject's own size are not this module's business (the fitter
 fixes them with the body). Deterministic for a given ``rng``: every RANSAC call is seeded with
 ``cv2.setRNGSeed`` from it.
 """
@@ -80,9 +88,13 @@ class MvgResult:
     """(C,) median pixel residual of the camera's confident detections of triangulated points
     (raw, distorted pixels; every frame with a pose, interpolated ones included); NaN if none."""
     info: dict = field(default_factory=dict)
-    """``reference``, ``initial_pair``, ``pairs`` (per tried pair: shared points, inliers,
-    parallax), ``pnp`` (static resections), ``ba``, ``moving`` (frames measured per pass),
-    ``frame_ok (C, T)``, ``scale``, ``seconds``."""
+    """``reference`` (camera index), ``initial_pair``, ``pairs`` (per tried static pair: shared
+    detections, triangulated inliers, median parallax in degrees), ``pnp`` (per resected static
+    camera: points, inliers), ``ba`` (points, observations, evaluations, median pixel residual before
+    and after), ``moving`` (per moving camera: frames placed by PnP in each pass, ``track``
+    refinement stats, frames ``measured``), ``frame_ok (C, T)`` (pose measured in that frame, not
+    interpolated), ``scale`` (``mode``, ``factor`` applied, baseline ``pair``), ``triangulated``
+    (number of points), ``seconds``."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -151,37 +163,34 @@ def _triangulate(xn: np.ndarray, w: np.ndarray, use: np.ndarray, R: np.ndarray, 
     P = np.concatenate([Rv, tv[..., None]], -1)  # (C, N, 3, 4)
     fv = f[:, None]
     X = np.full((N, 3), np.nan)
+    # DLT rows x P3 - P1, y P3 - P2 of every view, (N, 2C, 4)
+    A0 = np.concatenate([x[..., 0:1] * P[..., 2, :] - P[..., 0, :], x[..., 1:2] * P[..., 2, :] - P[..., 1, :]], 0)
+    A0 = A0.transpose(1, 0, 2)
     for _ in range(reject_rounds + 1):
         wv = np.where(used, ww, 0.0)
         cand = used.sum(0) >= 2
-        # DLT: rows x P3 - P1, y P3 - P2 (weighted) -> smallest eigenvector of A^T A
-        r1 = x[..., 0:1] * P[..., 2, :] - P[..., 0, :]
-        r2 = x[..., 1:2] * P[..., 2, :] - P[..., 1, :]
-        A = np.concatenate([r1, r2], 0) * np.concatenate([wv, wv], 0)[..., None]  # (2C, N, 4)
-        M = np.einsum("vni,vnj->nij", A, A)
+        A = A0 * np.concatenate([wv, wv], 0).T[..., None]
+        M = np.matmul(A.transpose(0, 2, 1), A)  # (N, 4, 4)
         M[~cand] = np.eye(4)
         _, vec = np.linalg.eigh(M)
         h = vec[:, :, 0]
         Xn = h[:, :3] / np.where(np.abs(h[:, 3:]) < 1e-12, 1e-12, h[:, 3:])
         # Gauss-Newton with Huber weights on the pixel reprojection error
         for _ in range(gn_iters):
-            Xc = np.einsum("vnij,nj->vni", Rv, Xn) + tv
+            Xc = (Rv * Xn[None, :, None, :]).sum(-1) + tv
             z = np.where(np.abs(Xc[..., 2]) < 1e-9, 1e-9, Xc[..., 2])
             u = Xc[..., :2] / z[..., None]
             r = (u - x) * fv[..., None]  # (C, N, 2) pixels
-            e = np.linalg.norm(r, axis=-1)
-            hub = np.where(e > huber_px, huber_px / np.maximum(e, 1e-12), 1.0) * wv
-            J = np.zeros((C, N, 2, 3))
-            J[..., 0, 0] = 1 / z
-            J[..., 1, 1] = 1 / z
-            J[..., 0, 2] = -u[..., 0] / z
-            J[..., 1, 2] = -u[..., 1] / z
-            J = np.einsum("vnab,vnbc->vnac", J, Rv) * fv[..., None, None]
-            H = np.einsum("vn,vnai,vnaj->nij", hub, J, J) + 1e-9 * np.eye(3)
-            g = np.einsum("vn,vnai,vna->ni", hub, J, r)
-            Xn = Xn - np.linalg.solve(H, g[..., None])[..., 0]
-        _, z = _project_n(Rv, tv, Xn[None])
-        u, _ = _project_n(Rv, tv, Xn[None])
+            e = np.sqrt((r * r).sum(-1))
+            sq = np.sqrt(np.where(e > huber_px, huber_px / np.maximum(e, 1e-12), 1.0) * wv)[..., None]
+            # d r / d X = f (R[:2] - u R[2]) / z, rows weighted by sqrt(Huber weight x confidence)
+            J = (Rv[..., :2, :] - u[..., :, None] * Rv[..., 2:3, :]) * (fv / z)[..., None, None] * sq[..., None]
+            Jt = J.transpose(1, 0, 2, 3).reshape(N, 2 * C, 3)
+            rt = (r * sq).transpose(1, 0, 2).reshape(N, 2 * C, 1)
+            H = np.matmul(Jt.transpose(0, 2, 1), Jt) + 1e-9 * np.eye(3)
+            g = np.matmul(Jt.transpose(0, 2, 1), rt)
+            Xn = Xn - np.linalg.solve(H, g)[..., 0]
+        u, z = _project_n(Rv, tv, Xn[None])
         e = np.where(used, np.linalg.norm((u - x) * fv[..., None], axis=-1), 0.0)
         bad_view = used & ((e > gate_px) | (z <= 0))
         if not bad_view.any():
@@ -191,8 +200,7 @@ def _triangulate(xn: np.ndarray, w: np.ndarray, use: np.ndarray, R: np.ndarray, 
         used[worst[drop], np.nonzero(drop)[0]] = False
         used[:, bad_view.any(0) & ~drop] = False  # two views that disagree: no point
     good = (used.sum(0) >= 2) & np.isfinite(Xn).all(-1)
-    _, z = _project_n(Rv, tv, Xn[None])
-    u, _ = _project_n(Rv, tv, Xn[None])
+    u, z = _project_n(Rv, tv, Xn[None])
     e = np.where(used, np.linalg.norm((u - x) * fv[..., None], axis=-1), 0.0)
     good &= ~(used & ((e > gate_px) | (z <= 0))).any(0)
     X[good] = Xn[good]
@@ -389,8 +397,8 @@ def _smooth_track(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, x: np.ndarray, 
     eye = np.broadcast_to(np.eye(3), (nj, 3, 3))
 
     cost, st = evaluate(R, cc)
-    cost0, lam, it = cost, 1e-3, 0
-    for it in range(1, max_iters + 1):
+    cost0, lam, steps = cost, 1e-3, 0
+    for _ in range(max_iters):
         Y, zc, u, r, s2, front, Q, ar, ac = st
         Ju = np.zeros((M, 2, 3))
         Ju[:, 0, 0] = Ju[:, 1, 1] = 1 / zc
@@ -433,6 +441,7 @@ def _smooth_track(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, x: np.ndarray, 
             break
         rel = (cost - cost_n) / max(cost, 1e-12)
         R, cc, cost, st = Rn, cn, cost_n, st_n
+        steps += 1
         lam = max(lam / 10, 1e-7)
         if rel < 1e-7:
             break
@@ -440,7 +449,7 @@ def _smooth_track(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, x: np.ndarray, 
     Y, zc, u, r, s2, front = st[:6]
     err = np.full(obs.shape, np.nan)
     err[ti, ki] = np.where(front, np.linalg.norm(u - xo, axis=-1) * f, np.inf)
-    return R, t, err, {"iterations": it, "cost_before": cost0, "cost_after": cost}
+    return R, t, err, {"steps": steps, "cost_before": cost0, "cost_after": cost}
 
 
 def _limb_scale(points: np.ndarray, fmt: KeypointFormat) -> float | None:
@@ -604,7 +613,7 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
             continue
         Rs[c], ts[c] = res[0], res[1]
         X, used = triangulate_static()
-        pending += [c2 for c2 in sorted(failed)]  # more points now: retry earlier failures
+        pending += sorted(failed)  # more points now: retry earlier failures
         failed.clear()
 
     # --- bundle adjustment over the static cameras -------------------------------------------
@@ -624,14 +633,14 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
         X, used = triangulate_static()
 
     # --- moving cameras: per-frame PnP ----------------------------------------------------------
-    Rall, tall, have = stack(Rs, ts)
+    Rall, tall, _ = stack(Rs, ts)
     frame_ok = np.zeros((C, T), bool)
     frame_ok[list(Rs)] = True
     mov = [c for c in range(C) if moving[c]]
 
-    def place_moving(c: int, Xp: np.ndarray) -> int:
+    def place_moving(c: int, Xp: np.ndarray, frames: np.ndarray) -> int:
         n = 0
-        for tt in range(T):
+        for tt in np.nonzero(frames)[0]:
             m = valid[c, tt] & np.isfinite(Xp[tt]).all(-1)
             res = _pnp(Xp[tt][m], xn[c, tt][m], float(thr[c]), rng, 100, min_frame_points)
             if res is None:
@@ -642,20 +651,15 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
         return n
 
     for c in mov:
-        info["moving"][int(c)] = {"pass1": place_moving(c, X)}
+        info["moving"][int(c)] = {"pass1": place_moving(c, X, np.ones(T, bool))}
     for c in mov:
-        # points from every other placed camera (static + other moving cameras' measured frames)
-        others = frame_ok.copy()
-        others[c] = False
         X_o = X
         if len(mov) > 1:
+            # points from every other placed camera (static + the other moving cameras' measured frames)
+            others = frame_ok.copy()
+            others[c] = False
             X_o, _ = _triangulate(xn, conf, valid & others[..., None], Rall, tall, f, gate_px, 2 * f_scale_px)
-            missing = ~frame_ok[c]
-            keep_R, keep_t = Rall[c].copy(), tall[c].copy()
-            n2 = place_moving(c, X_o)  # fills frames the static points alone could not place
-            keep = ~missing
-            Rall[c][keep], tall[c][keep] = keep_R[keep], keep_t[keep]
-            info["moving"][int(c)]["pass2"] = int(n2 - keep.sum())
+            info["moving"][int(c)]["pass2"] = place_moving(c, X_o, ~frame_ok[c])
         measured = frame_ok[c].copy()
         Rall[c], tall[c] = _interpolate_poses(Rall[c], tall[c], measured)
         idx = np.nonzero(measured)[0]

@@ -109,7 +109,7 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
     it = 0
     while it < phase.iters:
         if phase.optimizer == "lbfgs":
-            def closure():
+            def closure(opt=opt):
                 opt.zero_grad(set_to_none=True)
                 total, _ = _evaluate(problem, data, ctx, phase)
                 loss = total.sum()

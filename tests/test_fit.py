@@ -1,0 +1,185 @@
+"""The fitter end to end (`smartmocap fit`): a tiny synthetic fit, stage outputs, static cameras,
+bad input, --resume, the initialization from per-view estimates."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from smartmocap import config
+from smartmocap.cli.main import main
+from smartmocap.errors import InputError
+from smartmocap.eval.world import world_errors
+from smartmocap.fitting.config import FitConfig, default_fit_config
+from smartmocap.fitting.fit import fit
+from smartmocap.io.results import load_result
+from smartmocap.synth.scene import SynthConfig, make_scene
+
+
+
+def _fast_cfg(seq: Path, out: Path, **kw) -> FitConfig:
+    cfg = default_fit_config(str(seq), str(out), progress=False, **kw)
+    for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30,))):
+        for ph, n in zip(getattr(cfg, stage).phases, iters):
+            ph.iters = n
+    cfg.validate()
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def ring3(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ring3") / "scene"
+    make_scene(SynthConfig(out=str(out), rig="static-ring", num_cameras=3, frames=40, seed=2))
+    return out
+
+
+@pytest.fixture(scope="module")
+def ring3_fit(ring3, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ring3_fit") / "fit"
+    fit(_fast_cfg(ring3, out))
+    return out
+
+
+def test_tiny_three_camera_fit_recovers_the_cameras(ring3, ring3_fit):
+    gt = np.load(ring3 / "gt.npz")
+    res = load_result(ring3_fit / "result.npz")  # passes the schema check
+    e = world_errors(res, gt)
+    init = world_errors(load_result(ring3_fit / "stages" / "0_init.npz"), gt)
+    # cameras ~6 m from the subject: centres within 40 cm and 0.1 rad after a similarity alignment
+    assert max(e["camera_position_cm"]) < 40.0, e
+    assert max(e["camera_orientation_rad"]) < 0.1, e
+    assert e["w_mpjpe_cm"] < 10.0 and 0.85 < e["scale"] < 1.15, e
+    assert e["w_mpjpe_cm"] < init["w_mpjpe_cm"]  # the optimization improves on its initialization
+
+
+def test_outputs_and_static_cameras(ring3_fit):
+    stages = sorted(p.name for p in (ring3_fit / "stages").glob("*.npz"))
+    assert stages[0] == "0_init.npz" and stages[1] == "1_chunks.npz" and stages[-1].endswith("_final.npz")
+    res = load_result(ring3_fit / "result.npz")
+    R, t = res["R_w2c"], res["t_w2c"]
+    assert (~res["moving"]).all()
+    assert np.abs(R - R[:, :1]).max() < 1e-5 and np.abs(t - t[:, :1]).max() < 1e-4  # one pose per static camera
+    summary = json.loads((ring3_fit / "summary.json").read_text())
+    assert summary["init"]["method"] == "mvg" and summary["rollbacks"] == 0  # 3 static cameras: multi-view geometry
+    names = [(r["stage"], r["phase"]) for r in summary["stages"]]
+    assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")] and names[-1] == ("final", "c")
+    assert all(np.isfinite(r["energy_end"]).all() for r in summary["stages"])
+    resolved = config.load(FitConfig, ring3_fit / "config.yaml")
+    assert resolved.chunks.phases[2].iters == 30
+    # the world is the ground frame of the first frame: pelvis above the origin, feet on the ground
+    assert np.abs(res["joints"][0, 0, :2]).max() < 1e-3
+    assert -0.05 < res["keypoints3d"][..., 2][np.isfinite(res["keypoints3d"][..., 2])].min() < 0.1
+
+
+def test_resume_after_an_interrupted_stage_equals_an_uninterrupted_run(ring3, ring3_fit, tmp_path):
+    out = tmp_path / "fit"
+    cfg = _fast_cfg(ring3, out)
+    fit(cfg)
+    # interrupt: the final stage and the result never got written
+    final = sorted((out / "stages").glob("*_final.*"))
+    for f in final + [out / "result.npz"]:
+        f.unlink()
+    cfg.resume = True
+    fit(cfg)
+    a, b = load_result(ring3_fit / "result.npz"), load_result(out / "result.npz")
+    for k in ("joints", "transl", "R_w2c", "t_w2c", "betas"):
+        assert np.array_equal(a[k], b[k]), k
+    assert json.loads((out / "summary.json").read_text())["resumed_from"].endswith("stitch2")
+    cfg2 = _fast_cfg(ring3, out, seed=5, resume=True)
+    with pytest.raises(InputError, match="seed"):
+        fit(cfg2)
+
+
+def test_bad_input_is_named_before_any_work(ring3, tmp_path, capsys):
+    out = tmp_path / "fit"
+    rc = main(["fit", str(ring3), "--out", str(out), "--cameras", "cam1,cam9", "--no-progress"])
+    assert rc == 2 and "cam9" in capsys.readouterr().err
+    rc = main(["fit", str(ring3), "--out", str(out), "--frames", "ten:20"])
+    assert rc == 2 and "A:B" in capsys.readouterr().err
+    rc = main(["fit", str(tmp_path / "nope"), "--out", str(out)])
+    assert rc == 2
+    rc = main(["fit", str(ring3), "--out", str(out), "--known-cameras", "--no-progress"])
+    assert rc == 2 and "extrinsics" in capsys.readouterr().err
+    assert not (out / "result.npz").exists()
+
+
+def test_cli_fits_a_phones_scene_and_refuses_to_clobber(tmp_path):
+    scene = tmp_path / "S"
+    assert main(["synth", "--rig", "phones", "--frames", "30", "--out", str(scene)]) == 0
+    out = tmp_path / "R"
+    fast = config.dump(_fast_cfg(scene, out), tmp_path / "fast.yaml")  # the default schedule, few iterations
+    args = ["fit", str(scene), "--out", str(out), "--no-progress", "--config", str(fast)]
+    assert main(args) == 0
+    res = load_result(out / "result.npz")
+    assert res["R_w2c"].shape[:2] == (4, 30) and res["moving"].tolist() == [False, True, False, True]
+    assert main(args) == 2  # exists: needs --overwrite
+
+
+def test_init_places_cameras_from_views_of_a_known_body(tmp_path):
+    """Views rendered from the truth itself (perfect estimates) give the true cameras exactly,
+    up to the ground-frame convention."""
+    from smartmocap.body.model import load_body_model
+    from smartmocap.fitting.init import init_from_views
+    from smartmocap.geometry.rotations import axis_angle_to_matrix
+    from smartmocap.priors import load_default_motion_prior, load_default_pose_prior
+    from smartmocap.regressor.estimates import ViewEstimate
+    from smartmocap.regressor.evaluate import view_truth
+
+    scene = tmp_path / "scene"
+    make_scene(SynthConfig(out=str(scene), rig="rich", frames=30, seed=1))
+    gt = np.load(scene / "gt.npz")
+    body = load_body_model("standin")
+    T = 30
+    bp = axis_angle_to_matrix(torch.as_tensor(gt["body_pose"].reshape(T, 21, 3), dtype=torch.float64)).numpy()
+    views = []
+    for c in range(len(gt["camera_names"])):
+        tr = view_truth(gt, c)
+        views.append(ViewEstimate(global_orient_c=tr["global_orient_c"], transl_c=tr["transl_c"], body_pose=bp,
+                                  betas=np.zeros(10), up_c=tr["up_c"], conf=np.ones(T)))
+    init = init_from_views(views, gt["moving"], body, load_default_pose_prior(), load_default_motion_prior())
+    # compare camera centres and rotations relative to the first camera (alignment-free)
+    R0, R0_t = init.R_w2c[0, 0], gt["R_w2c"][0, 0]
+    for c in range(len(views)):
+        rel_e = init.R_w2c[c, 5] @ R0.T
+        rel_t = gt["R_w2c"][c, 5] @ R0_t.T
+        assert np.abs(rel_e - rel_t).max() < 1e-4
+    ce = -np.einsum("ctji,ctj->cti", init.R_w2c, init.t_w2c)
+    cg = -np.einsum("ctji,ctj->cti", gt["R_w2c"], gt["t_w2c"])
+    d_e = np.linalg.norm(ce[:, 5] - ce[0, 5], axis=-1)
+    d_t = np.linalg.norm(cg[:, 5] - cg[0, 5], axis=-1)
+    assert np.allclose(d_e, d_t, atol=0.02)  # distances between cameras: metric, no scale ambiguity
+    assert abs(init.R_w2c[0, 0][:, 2] @ gt["R_w2c"][0, 0][:, 2] - 1) < 1e-4  # same up direction
+
+
+def test_a_camera_that_never_sees_the_person_is_dropped(tmp_path):
+    from smartmocap.io.sequence import load_sequence
+
+    scene = tmp_path / "scene"
+    make_scene(SynthConfig(out=str(scene), rig="static-ring", num_cameras=3, frames=25, seed=3))
+    for f in sorted((scene / "keypoints" / "cam3").glob("*.json")):  # cam3 detects nobody
+        f.write_text(json.dumps({"version": 1.3, "people": []}))
+    assert load_sequence(scene).kp2d_obs[2, ..., 2].max() == 0
+    out = tmp_path / "fit"
+    with pytest.warns(UserWarning, match="cam3"):
+        fit(_fast_cfg(scene, out))
+    res = load_result(out / "result.npz")
+    assert [str(n) for n in res["camera_names"]] == ["cam1", "cam2"]
+    assert json.loads((out / "summary.json").read_text())["dropped_cameras"] == ["cam3"]
+
+
+def test_a_single_moving_camera_fits(tmp_path):
+    """No static camera: the body starts on the prior's mean walk; the fit runs and improves the 2D fit."""
+    scene = tmp_path / "scene"
+    make_scene(SynthConfig(out=str(scene), rig="mono-moving", frames=30, seed=4))
+    out = tmp_path / "fit"
+    fit(_fast_cfg(scene, out))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["init"]["method"] == "regressor" and summary["init"]["reference_static"] is False
+    first = summary["stages"][0]
+    assert first["energy_end"][0] < first["energy_start"][0]
+    res = load_result(out / "result.npz")
+    assert res["moving"].tolist() == [True] and np.isfinite(res["joints"]).all()
