@@ -218,6 +218,7 @@ def _sequence_result(state: State, data: FitData, ctx: EnergyContext, T: int) ->
         merged, _, _ = _merge_group(s, list(range(len(s.starts))), data.moving, ctx.body_model, ctx.pose_prior)
         s = merged
     n = s.lengths[0]
+    s = _to_chunk_worlds(s, ctx.body_model)  # the ground frame of frame 0 (docs/FORMATS.md section 1.2)
     return make_result(s.global_orient[0, :n], s.body_pose[0, :n], s.transl[0, :n], s.betas[0], s.R_w2c[0, :, :n],
                        s.t_w2c[0, :, :n], data.K, data, ctx)
 
