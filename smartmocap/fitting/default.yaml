@@ -5,7 +5,7 @@
 # never on benchmark scenes.
 chunk_length: 25
 chunk_overlap: 10
-stitch_len: 2
+stitch_len: -1
 robust: gm
 sigma_px: 50.0
 motion_energy: rec_pos
