@@ -42,8 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in the run directory")
 
 
-def resolve_config(args: argparse.Namespace):
-    """Config file (or the resumed checkpoint's config) + flags + ``--set`` -> TrainConfig."""
+def resolve_config(args: argparse.Namespace, kind: str | None = None, what: str = "configs/prior/<name>.yaml"):
+    """Config file (or the resumed checkpoint's config) + flags + ``--set`` -> the command's config.
+    ``kind``: the checkpoint kind ``--resume`` must hold (None: any prior)."""
     from smartmocap import config
     from smartmocap.errors import InputError
     from smartmocap.priors.checkpoint import load_checkpoint
@@ -51,11 +52,13 @@ def resolve_config(args: argparse.Namespace):
     base, implied = None, {}
     if args.resume is not None:
         ckpt = load_checkpoint(args.resume)
+        if kind is not None and ckpt["kind"] != kind:
+            raise InputError(args.resume, f"checkpoint holds a {ckpt['kind']}, not a {kind}")
         implied = {"out": str(args.resume.parent), "max_steps": 0}  # a resumed smoke run goes on to the end
         if args.config is None:
             base = ckpt["config"]
     elif args.config is None:
-        raise InputError(None, "give --config configs/prior/<name>.yaml (or --resume a checkpoint)")
+        raise InputError(None, f"give --config {what} (or --resume a checkpoint)")
     cfg = config.resolve(args, base=base, base_source=args.resume, implied=implied)
     cfg.validate(args.config or args.resume)
     return cfg

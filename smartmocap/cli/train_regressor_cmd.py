@@ -45,23 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def resolve_config(args: argparse.Namespace):
     """Config file (or the resumed checkpoint's config) + flags + ``--set`` -> RegressorTrainConfig."""
-    from smartmocap import config
-    from smartmocap.errors import InputError
-    from smartmocap.priors.checkpoint import load_checkpoint
+    from smartmocap.cli.train_prior_cmd import resolve_config as resolve_training_config
 
-    base, implied = None, {}
-    if args.resume is not None:
-        ckpt = load_checkpoint(args.resume)
-        if ckpt["kind"] != "keypoint_regressor":
-            raise InputError(args.resume, f"checkpoint holds a {ckpt['kind']}, not a keypoint regressor")
-        implied = {"out": str(args.resume.parent), "max_steps": 0}
-        if args.config is None:
-            base = ckpt["config"]
-    elif args.config is None:
-        raise InputError(None, "give --config configs/regressor/<name>.yaml (or --resume a checkpoint)")
-    cfg = config.resolve(args, base=base, base_source=args.resume, implied=implied)
-    cfg.validate(args.config or args.resume)
-    return cfg
+    return resolve_training_config(args, kind="keypoint_regressor", what="configs/regressor/<name>.yaml")
 
 
 def run(args: argparse.Namespace) -> int:

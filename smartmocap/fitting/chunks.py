@@ -38,6 +38,7 @@ import torch
 from torch import Tensor
 
 from smartmocap.geometry.canonical import apply_to_rotations, apply_transform
+from smartmocap.geometry.rotations import project_to_so3
 
 Blend = Literal["linear", "first"]
 
@@ -244,15 +245,6 @@ def merge(chunks: Tensor | Sequence[Tensor], starts: Sequence[int] | Tensor, num
     chunk_list = _as_list(chunks)
     w = merge_weights(starts_l, lengths, num_frames, blend, dtype=torch.float64, device=chunk_list[0].device)
     return _merge_list(chunk_list, starts_l, int(num_frames), w)
-
-
-def project_to_so3(M: Tensor) -> Tensor:
-    """Nearest rotation (Frobenius) to each ``M (..., 3, 3)``: ``U diag(1, 1, det(U V^T)) V^T`` from the SVD."""
-    U, _, Vh = torch.linalg.svd(M)
-    d = torch.det(U @ Vh)
-    D = torch.ones(M.shape[:-1], dtype=M.dtype, device=M.device)
-    D[..., 2] = d
-    return (U * D[..., None, :]) @ Vh
 
 
 def merge_rotations(R: Tensor | Sequence[Tensor], starts: Sequence[int] | Tensor, num_frames: int,

@@ -41,19 +41,7 @@ import torch
 from torch import Tensor, nn
 
 from smartmocap.geometry.cameras import camera_center, pose_from_center
-from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
-
-
-def project_to_so3(M: Tensor) -> Tensor:
-    """Nearest rotation (Frobenius norm) of each matrix. ``(..., 3, 3) -> (..., 3, 3)``.
-
-    ``U diag(1, 1, det(U V^T)) V^T`` from the SVD ``M = U S V^T``; computed in float64.
-    """
-    U, _, Vh = torch.linalg.svd(M.double())
-    d = torch.linalg.det(U @ Vh)
-    D = torch.ones(d.shape + (3,), dtype=torch.float64, device=M.device)
-    D[..., 2] = d
-    return ((U * D[..., None, :]) @ Vh).to(M.dtype)
+from smartmocap.geometry.rotations import matrix_to_rot6d, project_to_so3, rot6d_to_matrix
 
 
 def average_rotations(R: Tensor, valid: Tensor | None = None) -> Tensor:

@@ -202,3 +202,15 @@ def random_rotation(shape: tuple[int, ...], generator: torch.Generator | None = 
     """Uniform random rotations from normalized Gaussian quaternions. ``-> shape + (3, 3)``."""
     q = torch.randn(shape + (4,), generator=generator, dtype=dtype)
     return quaternion_to_matrix(q)
+
+
+def project_to_so3(M: Tensor) -> Tensor:
+    """Nearest rotation (Frobenius norm) of each matrix. ``(..., 3, 3) -> (..., 3, 3)``.
+
+    ``U diag(1, 1, det(U V^T)) V^T`` from the SVD ``M = U S V^T``; computed in float64.
+    """
+    U, _, Vh = torch.linalg.svd(M.double())
+    d = torch.linalg.det(U @ Vh)
+    D = torch.ones(d.shape + (3,), dtype=torch.float64, device=M.device)
+    D[..., 2] = d
+    return ((U * D[..., None, :]) @ Vh).to(M.dtype)
