@@ -68,6 +68,8 @@ def test_outputs_and_static_cameras(ring3_fit):
     names = [(r["stage"], r["phase"]) for r in summary["stages"]]
     assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")] and names[-1] == ("final", "c")
     assert all(np.isfinite(r["energy_end"]).all() for r in summary["stages"])
+    res_px = summary["residual_px"]  # per camera and keypoint, median pixels
+    assert set(res_px) == {"cam1", "cam2", "cam3"} and 0 < res_px["cam1"]["left_knee"] < 30
     resolved = config.load(FitConfig, ring3_fit / "config.yaml")
     assert resolved.chunks.phases[2].iters == 30
     # the world is the ground frame of the first frame: pelvis above the origin, feet on the ground

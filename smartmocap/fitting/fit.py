@@ -377,12 +377,25 @@ def fit(cfg: FitConfig) -> Path:
     from smartmocap.io.results import save_result
 
     save_result(out / "result.npz", result, overwrite=True)
+    summary["residual_px"] = keypoint_residuals(result, seq.keypoint_format.names)
     summary["stages"] = reports
     summary["timings_s"] = timings
     summary["total_s"] = time.time() - t_start
     summary["rollbacks"] = int(sum(r["rollbacks"] for r in reports))
     summary["resumed_from"] = resumed_from
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return out
+
+
+def keypoint_residuals(result: dict[str, Any], names) -> dict[str, dict[str, float]]:
+    """Per camera and keypoint the median reprojection residual (pixels) of the detected points,
+    so that keypoints a detector places away from the body model's (hips, neck) show up."""
+    pred, obs = np.asarray(result["kp2d_pred"]), np.asarray(result["kp2d_obs"])
+    r = np.linalg.norm(pred - obs[..., :2], axis=-1)  # (C, T, K)
+    ok = (obs[..., 2] > 0) & np.isfinite(r)
+    out: dict[str, dict[str, float]] = {}
+    for c, cam in enumerate(result["camera_names"]):
+        out[str(cam)] = {n: round(float(np.median(r[c, ok[c, :, k], k])), 2) for k, n in enumerate(names) if ok[c, :, k].any()}
     return out
 
 
@@ -432,12 +445,17 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
                               rng=np.random.default_rng(cfg.seed), keypoint_format=data.keypoint_format)
         extra = {"mvg_reprojection_px": [float(x) for x in mv.reprojection_px], "mvg_ok": mv.ok.tolist(),
                  "mvg_scale": str(mv.info.get("scale"))}
-        if mv.ok.all():
+        from smartmocap.fitting.init import mvg_agrees_with_views
+
+        agrees, worst = mvg_agrees_with_views(views, mv.R_w2c, moving) if mv.ok.all() else (False, float("nan"))
+        extra["mvg_views_disagreement_deg"] = worst
+        if mv.ok.all() and (agrees or cfg.init.method == "mvg"):
             init = init_from_mvg(views, mv.R_w2c, mv.t_w2c, moving, body_model, pose_prior, data.fps)
             method = "mvg"
-        else:  # a camera multi-view geometry could not place: the regressor places all
+        else:  # geometry could not place every camera, or contradicts the views: the regressor places all
             init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
-            method = "regressor (mvg could not place every camera)"
+            method = ("regressor (mvg could not place every camera)" if not mv.ok.all()
+                      else f"regressor (mvg disagrees with the views by {worst:.0f} deg)")
     else:
         init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
         method = "regressor"

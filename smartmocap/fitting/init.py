@@ -352,3 +352,31 @@ def init_from_mvg(views: list[ViewEstimate], R_w2c: np.ndarray, t_w2c: np.ndarra
     init = init_with_cameras(views, R2, t_w2c, body_model, pose_vae)
     init.info.update({"up_from_static_views": True})
     return to_ground_frame(init, body_model, pose_vae, fps)
+
+
+MVG_AGREEMENT_DEG = 25.0
+"""Largest angle between a static camera's rotation relative to the reference from multi-view
+geometry and from the views' body orientations for the geometry to be trusted."""
+
+
+def mvg_agrees_with_views(views: list[ViewEstimate], R_w2c: np.ndarray, moving: np.ndarray) -> tuple[bool, float]:
+    """Whether multi-view geometry's static cameras agree with what the views say of their
+    relative rotations (``R_c R_ref^T`` against the mean of ``R_bc_c R_bc_ref^T`` over shared
+    frames), and the worst angle (deg). A two-view reconstruction can reproject well and still be
+    a wrong, distorted one; the views' body orientations (~10 deg accurate) expose that."""
+    static = np.flatnonzero(~np.asarray(moving, dtype=bool))
+    conf = np.stack([np.nan_to_num(v.conf) for v in views])
+    ref = int(static[np.argmax(conf[static].sum(1))])
+    worst = 0.0
+    for c in static:
+        if c == ref:
+            continue
+        both = (conf[c] > 0) & (conf[ref] > 0)
+        if not both.any():
+            continue
+        rel_v = chordal_mean(np.einsum("tij,tkj->tik", views[c].global_orient_c[both].astype(np.float64),
+                                       views[ref].global_orient_c[both].astype(np.float64)), conf[c, both] * conf[ref, both])
+        rel_m = R_w2c[c, 0] @ R_w2c[ref, 0].T
+        cos = np.clip((np.trace(rel_v.T @ rel_m) - 1) / 2, -1.0, 1.0)
+        worst = max(worst, float(np.degrees(np.arccos(cos))))
+    return worst <= MVG_AGREEMENT_DEG, worst
