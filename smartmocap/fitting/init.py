@@ -233,6 +233,37 @@ def _pelvis(P, R_w2c, t_w2c, conf, cams) -> tuple[np.ndarray, np.ndarray]:
     return out, seen
 
 
+def _pelvis_from_rays(P, R_w2c, t_w2c, conf, min_angle_deg: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame the point nearest (weighted least squares) to the cameras' rays through their
+    estimated pelvis, where two or more rays at least ``min_angle_deg`` apart see it: the views'
+    pelvis DIRECTIONS are far more accurate than their depths. -> ``(T, 3)``, ``ok (T,)``."""
+    C, T = conf.shape
+    A = np.zeros((T, 3, 3))
+    b = np.zeros((T, 3))
+    dirs = np.full((C, T, 3), np.nan)
+    for c in range(C):
+        w = np.where(conf[c] > 0, conf[c], 0.0)
+        if not w.any() or not np.isfinite(R_w2c[c]).all():
+            continue
+        d = _unit(np.einsum("tji,tj->ti", R_w2c[c], np.nan_to_num(P[c])))  # R^T p_c: world ray direction
+        o = -np.einsum("tji,tj->ti", R_w2c[c], t_w2c[c])  # camera centre
+        M = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+        A += w[:, None, None] * M
+        b += w[:, None] * np.einsum("tij,tj->ti", M, o)
+        dirs[c] = np.where((w > 0)[:, None], d, np.nan)
+    # a frame counts where two seen rays are at least min_angle apart
+    ok = np.zeros(T, dtype=bool)
+    cmin = np.cos(np.radians(min_angle_deg))
+    for t in range(T):
+        ds = dirs[:, t][np.isfinite(dirs[:, t, 0])]
+        if len(ds) >= 2 and (np.abs(ds @ ds.T) < cmin).any():
+            ok[t] = True
+    out = np.full((T, 3), np.nan)
+    if ok.any():
+        out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    return out, ok
+
+
 def _prior_mean_speed(motion_prior, fps: float) -> float:
     """Ground speed (m/s) of the motion prior's decoded zero latent (0 without a prior)."""
     if motion_prior is None:
@@ -310,6 +341,8 @@ def init_with_cameras(views: list[ViewEstimate], R_w2c: np.ndarray, t_w2c: np.nd
     cams = np.ones(C, dtype=bool)
     R_w, seen_r = _root_orientation(Rb, R_w2c, conf, cams)
     p_w, seen_p = _pelvis(P, R_w2c, t_w2c, conf, cams)
+    p_rays, seen_rays = _pelvis_from_rays(P, R_w2c, t_w2c, conf)
+    p_w = np.where(seen_rays[:, None], p_rays, p_w)  # two or more views: their rays meet; else depth
     if not seen_r.any():
         raise ValueError("no view has a usable estimate in any frame")
     R_w = _fill_nearest(R_w, seen_r)
