@@ -154,7 +154,8 @@ def mean_rows(rows: list[dict]) -> dict:
 
 
 def md_table(res: dict) -> str:
-    head = "| split | rig | variant | W-MPJPE cm | PA-MPJPE cm | scale | MPE cm | MOE rad | MCPE cm | MCOE rad | moving cam cm / rad | s/frame |"
+    head = ("| split | rig | variant | W-MPJPE cm | PA-MPJPE cm | scale | MPE cm | MOE rad | MCPE cm | MCOE rad | "
+            "moving cam cm / rad | s/frame |")
     lines = [head, "|" + "---|" * 12]
     f = lambda v, d=1: "-" if v is None or not np.isfinite(v) else f"{v:.{d}f}"  # noqa: E731
     for split, rigs in res["results"].items():

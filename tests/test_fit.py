@@ -20,7 +20,6 @@ from smartmocap.io.results import load_result
 from smartmocap.synth.scene import SynthConfig, make_scene
 
 
-
 def _fast_cfg(seq: Path, out: Path, **kw) -> FitConfig:
     cfg = default_fit_config(str(seq), str(out), progress=False, **kw)
     for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30,))):
