@@ -24,20 +24,26 @@ HELP = "train the motion prior or the pose prior on a folder of processed clips"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from smartmocap import config
     from smartmocap.priors.train import TrainConfig
 
-    config.add_arguments(p, TrainConfig, config_help="YAML config (configs/prior/cpu.yaml, paper.yaml, pose.yaml)")
+    add_training_arguments(p, TrainConfig, "YAML config (configs/prior/cpu.yaml, paper.yaml, pose.yaml)", "items")
+
+
+def add_training_arguments(p: argparse.ArgumentParser, cls: type, config_help: str, items: str) -> None:
+    """The options every training command has (``cls``: its config class; ``items``: what a batch holds)."""
+    from smartmocap import config
+
+    config.add_arguments(p, cls, config_help=config_help)
     field = config.add_field_argument
-    field(p, TrainConfig, "data", "--data", help="folder(s) of processed .npz clips")
-    field(p, TrainConfig, "out", "--out", help="run directory (with --resume: default the checkpoint's folder)")
-    field(p, TrainConfig, "device", "--device", help="cpu | cuda | cuda:N (under torchrun: each rank's local GPU)")
-    field(p, TrainConfig, "epochs", "--epochs", help="total number of epochs")
-    field(p, TrainConfig, "batch_size", "--batch-size", help="items per step and process")
-    field(p, TrainConfig, "lr", "--lr", help="peak learning rate")
-    field(p, TrainConfig, "max_steps", "--max-steps", help="stop after this many steps in total (smoke tests)")
-    field(p, TrainConfig, "seed", "--seed")
-    field(p, TrainConfig, "progress", "--no-progress", const=False, help="no progress bar")
+    field(p, cls, "data", "--data", help="folder(s) of processed .npz clips")
+    field(p, cls, "out", "--out", help="run directory (with --resume: default the checkpoint's folder)")
+    field(p, cls, "device", "--device", help="cpu | cuda | cuda:N (under torchrun: each rank's local GPU)")
+    field(p, cls, "epochs", "--epochs", help="total number of epochs")
+    field(p, cls, "batch_size", "--batch-size", help=f"{items} per step and process")
+    field(p, cls, "lr", "--lr", help="peak learning rate")
+    field(p, cls, "max_steps", "--max-steps", help="stop after this many steps in total (smoke tests)")
+    field(p, cls, "seed", "--seed")
+    field(p, cls, "progress", "--no-progress", const=False, help="no progress bar")
     p.add_argument("--resume", type=Path, help="continue from a checkpoint (last.pt) in its run directory")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier run in the run directory")
 

@@ -19,28 +19,15 @@ file (with --resume alone: the checkpoint's own config), the option flags, --set
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 HELP = "train the keypoint-to-body regressor on random views of processed mocap clips"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from smartmocap import config
+    from smartmocap.cli.train_prior_cmd import add_training_arguments
     from smartmocap.regressor.train import RegressorTrainConfig
 
-    config.add_arguments(p, RegressorTrainConfig, config_help="YAML config (configs/regressor/cpu.yaml)")
-    field = config.add_field_argument
-    field(p, RegressorTrainConfig, "data", "--data", help="folder(s) of processed .npz clips")
-    field(p, RegressorTrainConfig, "out", "--out", help="run directory (with --resume: default the checkpoint's folder)")
-    field(p, RegressorTrainConfig, "device", "--device", help="cpu | cuda | cuda:N")
-    field(p, RegressorTrainConfig, "epochs", "--epochs", help="total number of epochs")
-    field(p, RegressorTrainConfig, "batch_size", "--batch-size", help="windows per step and process")
-    field(p, RegressorTrainConfig, "lr", "--lr", help="peak learning rate")
-    field(p, RegressorTrainConfig, "max_steps", "--max-steps", help="stop after this many steps in total")
-    field(p, RegressorTrainConfig, "seed", "--seed")
-    field(p, RegressorTrainConfig, "progress", "--no-progress", const=False, help="no progress bar")
-    p.add_argument("--resume", type=Path, help="continue from a checkpoint (last.pt) in its run directory")
-    p.add_argument("--overwrite", action="store_true", help="replace an earlier run in the run directory")
+    add_training_arguments(p, RegressorTrainConfig, "YAML config (configs/regressor/cpu.yaml)", "windows")
 
 
 def resolve_config(args: argparse.Namespace):
