@@ -5,8 +5,8 @@
 Makes one ``smartmocap synth`` scene (default: the built-in walk, ``phones`` rig, 4 cameras) and
 fits it with each config (``default`` = smartmocap/fitting/default.yaml, ``authors`` =
 configs/fit/authors.yaml, or a path), one after the other in this process, and prints seconds,
-seconds per frame, W-MPJPE, PA-MPJPE, scale, and mean static / moving camera errors
-(``smartmocap/eval/world.py``).
+seconds per frame, the process's peak memory so far, W-MPJPE, PA-MPJPE, scale, and mean static /
+moving camera errors (``smartmocap/eval/world.py``).
 """
 
 from __future__ import annotations
@@ -60,7 +60,10 @@ def main(argv: list[str] | None = None) -> int:
         secs = time.time() - t0
         e = world_errors(load_result(work / f"fit_{Path(name).stem}" / "result.npz"), gt)
         cp, co = np.asarray(e["camera_position_cm"]), np.asarray(e["camera_orientation_rad"])
-        rows[name] = {"seconds": secs, "s_per_frame": secs / T, "w_mpjpe_cm": e["w_mpjpe_cm"],
+        import resource
+
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
+        rows[name] = {"seconds": secs, "s_per_frame": secs / T, "peak_rss_mb_so_far": peak_mb, "w_mpjpe_cm": e["w_mpjpe_cm"],
                       "pa_mpjpe_cm": e["pa_mpjpe_cm"], "scale": e["scale"],
                       "static_cam_cm": float(cp[~moving].mean()) if (~moving).any() else None,
                       "static_cam_rad": float(co[~moving].mean()) if (~moving).any() else None,

@@ -185,3 +185,26 @@ def test_a_single_moving_camera_fits(tmp_path):
     assert first["energy_end"][0] < first["energy_start"][0]
     res = load_result(out / "result.npz")
     assert res["moving"].tolist() == [True] and np.isfinite(res["joints"]).all()
+
+
+def test_refine_focal_moves_a_wrong_focal_length_toward_the_truth(ring3, tmp_path):
+    import shutil
+
+    from smartmocap.io.cameras_yaml import read_cameras_yaml, write_cameras_yaml
+
+    scene = tmp_path / "scene"
+    shutil.copytree(ring3, scene)
+    cfg_cams = read_cameras_yaml(scene / "cameras.yaml")
+    f_true = {n: float(c.K[0, 0]) for n, c in cfg_cams.cameras.items()}
+    for c in cfg_cams.cameras.values():  # every focal length 12 % too long
+        c.K = c.K.copy()
+        c.K[0, 0] *= 1.12
+        c.K[1, 1] *= 1.12
+    (scene / "cameras.yaml").unlink()
+    write_cameras_yaml(scene / "cameras.yaml", cfg_cams)
+    out = tmp_path / "fit"
+    fit(_fast_cfg(scene, out, refine_focal=True))
+    res = load_result(out / "result.npz")
+    errs = [abs(float(res["K"][c, 0, 0]) / f_true[str(n)] - 1) for c, n in enumerate(res["camera_names"])]
+    assert max(errs) < 0.115, errs  # every camera moved from 12 % toward the truth (30 + 30 iterations)
+    assert np.allclose(res["K"][:, 0, 0] / res["K"][:, 1, 1], 1.0)  # fx and fy scaled together

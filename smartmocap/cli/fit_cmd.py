@@ -33,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     field(p, FitConfig, "device", "--device", help="cpu | cuda | cuda:N")
     field(p, FitConfig, "seed", "--seed")
     field(p, FitConfig, "known_cameras", "--known-cameras", const=True, help="cameras from cameras.yaml extrinsics, fixed")
+    field(p, FitConfig, "refine_focal", "--refine-focal", const=True, help="refine each camera's focal length")
     field(p, FitConfig, "resume", "--resume", const=True, help="continue from the last completed stage")
     field(p, FitConfig, "overwrite", "--overwrite", const=True, help="replace an existing result")
     field(p, FitConfig, "progress", "--no-progress", const=False, help="no progress bars")

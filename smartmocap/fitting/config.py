@@ -103,6 +103,9 @@ class FitConfig:
     """Stride between the motion prior's 25-frame windows in the stitched and final stages."""
     known_cameras: bool = False
     """Take the cameras from cameras.yaml extrinsics and keep them fixed (the calibrated oracle)."""
+    refine_focal: bool = False
+    """Refine each camera's focal length (fx and fy scaled together; principal point fixed) in every
+    phase that optimizes the cameras. Off by default: the intrinsics are known."""
     init: InitConfig = field(default_factory=InitConfig)
     """Stage 1."""
     chunk_length: int = 25

@@ -61,6 +61,8 @@ class State:
     """First frame of each problem on the sequence's frame axis."""
     lengths: list[int] = field(default_factory=list)
     """Real frames of each problem (the rest of L is padding)."""
+    log_focal: torch.Tensor | None = None
+    """(N, C) log of each camera's focal scale with ``refine_focal`` (None: the given intrinsics)."""
 
 
 def _load_priors(cfg: FitConfig, device):
@@ -83,12 +85,16 @@ def _state_from_problem(problem: FitProblem, ctx: EnergyContext, starts, lengths
         R, t = problem.rig()
     return State(p["global_orient"].detach().clone(), p["body_pose"].detach().clone(),
                  problem.body.pose_z.detach().clone(), p["transl"].detach().clone(), p["betas"].detach().clone(),
-                 R.detach().clone(), t.detach().clone(), list(starts), list(lengths))
+                 R.detach().clone(), t.detach().clone(), list(starts), list(lengths),
+                 None if problem.rig.log_focal is None else problem.rig.log_focal.detach().clone())
 
 
 def _problem(state: State, data_moving: torch.Tensor, K: torch.Tensor, refine_focal: bool = False) -> FitProblem:
     body = BodyParams(state.transl, state.global_orient, state.pose_z, state.betas)
     rig = CameraRig(data_moving, state.R_w2c, state.t_w2c, K, refine_focal=refine_focal)
+    if refine_focal and state.log_focal is not None:
+        with torch.no_grad():
+            rig.log_focal.copy_(state.log_focal)
     return FitProblem(body, rig)
 
 
@@ -104,7 +110,8 @@ def _to_chunk_worlds(state: State, body_model) -> State:
                             torch.zeros(state.transl.shape[:2] + (1, 3), dtype=state.transl.dtype), state.betas)
     m = ch.transform_motion(motion, R, t, pr)
     Rc, tc = ch.transform_extrinsics(R, t, state.R_w2c, state.t_w2c)
-    return State(m.global_orient, state.body_pose, state.pose_z, m.transl, state.betas, Rc, tc, state.starts, state.lengths)
+    return State(m.global_orient, state.body_pose, state.pose_z, m.transl, state.betas, Rc, tc, state.starts, state.lengths,
+                 state.log_focal)
 
 
 def _split_state(seq_state: State, starts: list[int], L: int) -> State:
@@ -116,7 +123,8 @@ def _split_state(seq_state: State, starts: list[int], L: int) -> State:
         return ch.split(x, starts, L).movedim(1, time_dim)
 
     return State(cut(s.global_orient, 1), cut(s.body_pose, 1), cut(s.pose_z, 1), cut(s.transl, 1),
-                 s.betas.expand(len(starts), -1).clone(), cut(s.R_w2c, 2), cut(s.t_w2c, 2), list(starts), [L] * len(starts))
+                 s.betas.expand(len(starts), -1).clone(), cut(s.R_w2c, 2), cut(s.t_w2c, 2), list(starts), [L] * len(starts),
+                 None if s.log_focal is None else s.log_focal.expand(len(starts), -1).clone())
 
 
 def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model, pose_vae,
@@ -164,8 +172,9 @@ def _merge_group(state: State, idx: list[int], moving: torch.Tensor, body_model,
             c_m[st] = c_static[:, None].expand(-1, span, -1)
         t_m = -(R_m @ c_m[..., None])[..., 0]
         z = pose_vae.mu(_to_axis_angle(merged.body_pose[0]))[None]
+    lf = None if state.log_focal is None else state.log_focal[idx].mean(0, keepdim=True)
     out = State(merged.global_orient, merged.body_pose, z, merged.transl, merged.betas, R_m[None], t_m[None],
-                [starts[0]], [span])
+                [starts[0]], [span], lf)
     return out, starts[0], span
 
 
@@ -191,7 +200,8 @@ def _pad_states(states: list[State]) -> State:
     cat = lambda name, d: torch.cat([pad(getattr(s, name), d) for s in states])  # noqa: E731
     return State(cat("global_orient", 1), cat("body_pose", 1), cat("pose_z", 1), cat("transl", 1),
                  torch.cat([s.betas for s in states]), cat("R_w2c", 2), cat("t_w2c", 2),
-                 [s.starts[0] for s in states], [s.lengths[0] for s in states])
+                 [s.starts[0] for s in states], [s.lengths[0] for s in states],
+                 None if states[0].log_focal is None else torch.cat([s.log_focal for s in states]))
 
 
 def _chunk_data(data: FitData, starts: list[int], lengths: list[int], L: int) -> FitData:
@@ -219,16 +229,21 @@ def _sequence_result(state: State, data: FitData, ctx: EnergyContext, T: int) ->
         s = merged
     n = s.lengths[0]
     s = _to_chunk_worlds(s, ctx.body_model)  # the ground frame of frame 0 (docs/FORMATS.md section 1.2)
+    K = data.K.clone()
+    if s.log_focal is not None:  # refined focal lengths
+        K[:, :2, :2] = K[:, :2, :2] * torch.exp(s.log_focal[0])[:, None, None]
     return make_result(s.global_orient[0, :n], s.body_pose[0, :n], s.transl[0, :n], s.betas[0], s.R_w2c[0, :, :n],
-                       s.t_w2c[0, :, :n], data.K, data, ctx)
+                       s.t_w2c[0, :, :n], K, data, ctx)
 
 
 def _run(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, name: str, cfg: FitConfig,
          reports: list[dict]) -> State:
     L = state.transl.shape[1]
     cdata = _chunk_data(data, state.starts, state.lengths, L)
-    problem = _problem(state, data.moving, data.K)
-    reps = run_stage(problem, cdata, ctx, stage_cfg, name, fixed_cameras=cfg.known_cameras, progress=cfg.progress)
+    refine = cfg.refine_focal and not cfg.known_cameras
+    problem = _problem(state, data.moving, data.K, refine_focal=refine)
+    reps = run_stage(problem, cdata, ctx, stage_cfg, name, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
+                     refine_focal=refine)
     reports += [r.as_dict() for r in reps]
     return _state_from_problem(problem, ctx, state.starts, state.lengths)
 
@@ -246,6 +261,8 @@ def _save_state(out: Path, index: int, name: str, state: State, reports: list[di
     tensors = {k: getattr(state, k).detach().cpu() for k in ("global_orient", "body_pose", "pose_z", "transl", "betas",
                                                              "R_w2c", "t_w2c")}
     tmp = path.with_name(path.name + ".tmp")
+    if state.log_focal is not None:
+        tensors["log_focal"] = state.log_focal.detach().cpu()
     torch.save({"state": tensors, "starts": state.starts, "lengths": state.lengths, "reports": reports,
                 "timings": timings}, tmp)
     os.replace(tmp, path)
@@ -258,7 +275,7 @@ def _load_state(out: Path, index: int, name: str, device) -> tuple[State, list[d
     d = torch.load(path, map_location=device, weights_only=True)
     st = d["state"]
     state = State(st["global_orient"], st["body_pose"], st["pose_z"], st["transl"], st["betas"], st["R_w2c"],
-                  st["t_w2c"], list(d["starts"]), list(d["lengths"]))
+                  st["t_w2c"], list(d["starts"]), list(d["lengths"]), st.get("log_focal"))
     return state, list(d["reports"]), dict(d["timings"])
 
 
@@ -402,7 +419,8 @@ def keypoint_residuals(result: dict[str, Any], names) -> dict[str, dict[str, flo
 def _state_to(state: State, device) -> State:
     f = lambda x: x.to(device)  # noqa: E731
     return State(f(state.global_orient), f(state.body_pose), f(state.pose_z), f(state.transl), f(state.betas),
-                 f(state.R_w2c), f(state.t_w2c), state.starts, state.lengths)
+                 f(state.R_w2c), f(state.t_w2c), state.starts, state.lengths,
+                 None if state.log_focal is None else f(state.log_focal))
 
 
 def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motion_prior) -> tuple[State, dict]:

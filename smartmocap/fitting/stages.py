@@ -61,9 +61,12 @@ def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig)
 
 
 def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, stage: str = "",
-              fixed_cameras: bool = False, progress: bool = False) -> PhaseReport:
-    """Run one phase in place on ``problem`` (module docstring)."""
+              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False) -> PhaseReport:
+    """Run one phase in place on ``problem`` (module docstring). ``refine_focal``: the focal
+    lengths are free wherever the cameras are."""
     free = set(phase.free)
+    if refine_focal and "cameras" in free:
+        free.add("focal")
     if fixed_cameras:
         free -= {"cameras", "focal"}
     params = _set_trainable(problem, free)
@@ -163,6 +166,6 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
 
 
 def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,
-              fixed_cameras: bool = False, progress: bool = False) -> list[PhaseReport]:
+              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False) -> list[PhaseReport]:
     """Every phase of ``stage_cfg`` in order; returns their reports."""
-    return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress) for ph in stage_cfg.phases]
+    return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress, refine_focal) for ph in stage_cfg.phases]
