@@ -208,3 +208,25 @@ def test_refine_focal_moves_a_wrong_focal_length_toward_the_truth(ring3, tmp_pat
     errs = [abs(float(res["K"][c, 0, 0]) / f_true[str(n)] - 1) for c, n in enumerate(res["camera_names"])]
     assert max(errs) < 0.115, errs  # every camera moved from 12 % toward the truth (30 + 30 iterations)
     assert np.allclose(res["K"][:, 0, 0] / res["K"][:, 1, 1], 1.0)  # fx and fy scaled together
+
+
+def test_sixty_fps_keypoints_are_fitted_with_the_prior_at_thirty(tmp_path):
+    from smartmocap.fitting.problem import resample_to_prior_rate
+
+    j = torch.arange(9.0).reshape(1, 9, 1, 1).expand(1, 9, 1, 3)
+    R = torch.eye(3).expand(1, 9, 1, 3, 3)
+    j30, R30 = resample_to_prior_rate(j, R, 2.0)  # 60 -> 30 fps: every other frame
+    assert j30[0, :, 0, 0].tolist() == [0.0, 2.0, 4.0, 6.0, 8.0] and R30.shape == (1, 5, 1, 3, 3)
+    j25, _ = resample_to_prior_rate(j, R, 25 / 30)  # 25 -> 30 fps: interpolated
+    assert torch.allclose(j25[0, :4, 0, 0], torch.tensor([0.0, 5 / 6, 10 / 6, 15 / 6]))
+    scene = tmp_path / "scene"
+    make_scene(SynthConfig(out=str(scene), rig="static-ring", num_cameras=3, frames=60, fps=60.0, seed=6))
+    out = tmp_path / "fit"
+    fit(_fast_cfg(scene, out))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fps"] == 60.0 and summary["prior_frame_step"] == 2.0
+    assert any("motion" in r["terms_end"] for r in summary["stages"])  # 60 frames = 30 prior frames: one window
+    res = load_result(out / "result.npz")
+    assert len(res["frame_ids"]) == 60  # one row per input frame
+    e = world_errors(res, np.load(scene / "gt.npz"))
+    assert e["w_mpjpe_cm"] < 10.0, e

@@ -327,14 +327,15 @@ def fit(cfg: FitConfig) -> Path:
     motion_prior, pose_prior = _load_priors(cfg, "cpu")
     ctx = make_context(body_model, seq.keypoint_format, motion_prior, pose_prior, cfg.keypoint_weights,
                        robust=cfg.robust, sigma_px=cfg.sigma_px, motion_energy=cfg.motion_energy,
-                       motion_stride=cfg.motion_stride)
+                       motion_stride=cfg.motion_stride, frame_step=prior_frame_step(data.fps))
     if cfg.overwrite and not cfg.resume and (out / "stages").is_dir():
         for f in (out / "stages").glob("*"):
             f.unlink()
     out.mkdir(parents=True, exist_ok=True)
     config.dump(cfg, out / "config.yaml")
     summary: dict[str, Any] = {"sequence": str(Path(cfg.sequence).resolve()), "smartmocap_version": __version__,
-                               "frames": T, "cameras": data.camera_names, "dropped_cameras": dropped}
+                               "frames": T, "fps": data.fps, "prior_frame_step": ctx.frame_step,
+                               "cameras": data.camera_names, "dropped_cameras": dropped}
     reports: list[dict] = []
     timings: dict[str, float] = {}
     resumed_from = None
@@ -370,8 +371,11 @@ def fit(cfg: FitConfig) -> Path:
     summary["init"] = init_info or "resumed"
 
     # 2 chunks, batched
-    L = min(cfg.chunk_length, T)
-    starts = ch.chunk_starts(T, L, min(cfg.chunk_overlap, L - 1)) if T > L else [0]
+    # chunks span chunk_length frames of the prior's 30 fps: more input frames at 60 fps
+    fstep = ctx.frame_step
+    L = min(int(round(cfg.chunk_length * fstep)), T)
+    overlap = int(round(cfg.chunk_overlap * fstep))
+    starts = ch.chunk_starts(T, L, min(overlap, L - 1)) if T > L else [0]
     state = step(1, "chunks", lambda: _run(_to_chunk_worlds(_split_state(state, starts, L), ctx.body_model), data, ctx,
                                            cfg.chunks, "chunks", cfg, reports))
     # 3 hierarchical stitching
@@ -402,6 +406,16 @@ def fit(cfg: FitConfig) -> Path:
     summary["resumed_from"] = resumed_from
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return out
+
+
+PRIOR_FPS = 30.0
+"""The frame rate the motion prior was trained at."""
+
+
+def prior_frame_step(fps: float, tolerance: float = 0.05) -> float:
+    """Input frames per motion-prior frame; exactly 1 within ``tolerance`` of 30 fps."""
+    step = float(fps) / PRIOR_FPS
+    return 1.0 if abs(step - 1.0) <= tolerance else step
 
 
 def keypoint_residuals(result: dict[str, Any], names) -> dict[str, dict[str, float]]:

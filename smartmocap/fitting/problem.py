@@ -75,6 +75,9 @@ class EnergyContext:
     motion_energy: str = "rec_pos"
     motion_stride: int = 5
     window: int = 25
+    frame_step: float = 1.0
+    """Input frames per motion-prior frame (``fps / 30``): the prior sees its windows on a 30 fps
+    grid, interpolated from the input frames (60 fps phones: 2, 25 fps broadcast: 0.83)."""
 
     def to(self, device) -> EnergyContext:
         for k in ("keypoint_valid", "keypoint_weights", "foot_points"):
@@ -99,6 +102,21 @@ def make_context(body_model, fmt, motion_prior, pose_prior, keypoint_weights: di
     w = torch.tensor([float(keypoint_weights.get(n, 1.0)) for n in fmt.names])
     feet = torch.tensor([i for i, n in enumerate(fmt.names) if n in FOOT_POINT_NAMES and bool(valid[i])], dtype=torch.long)
     return EnergyContext(body_model, reg, motion_prior, pose_prior, valid, w, feet, **kw)
+
+
+def resample_to_prior_rate(joints: Tensor, R_global: Tensor, step: float) -> tuple[Tensor, Tensor]:
+    """Joints ``(N, T, J, 3)`` and rotations ``(N, T, J, 3, 3)`` at the input rate -> the 30 fps
+    grid of the motion prior (``step`` input frames per prior frame): positions linearly
+    interpolated, rotations from the nearer input frame (differentiable in both)."""
+    T = joints.shape[1]
+    n = int((T - 1) // step) + 1
+    t = torch.arange(n, device=joints.device, dtype=joints.dtype) * step  # (n,) input-frame times
+    i0 = t.floor().long().clamp(max=T - 1)
+    i1 = (i0 + 1).clamp(max=T - 1)
+    a = (t - i0.to(t.dtype))[None, :, None, None]
+    j = joints[:, i0] * (1 - a) + joints[:, i1] * a
+    near = torch.where(a[0, :, 0, 0] < 0.5, i0, i1)
+    return j, R_global[:, near]
 
 
 class FitProblem(nn.Module):
@@ -140,13 +158,16 @@ class FitProblem(nn.Module):
         w = weights
         terms["2d"] = E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, ctx.sigma_px, depth)
         if w.w_motion:
-            T = posed["joints"].shape[1]
+            zeros = torch.zeros_like(posed["betas"])[:, None]
+            mean_joints = ctx.body_model(zeros, posed["global_orient"], posed["body_pose"], posed["transl"],
+                                         return_vertices=False).joints[..., :22, :]
+            R_g = posed["R_global"]
+            if abs(ctx.frame_step - 1.0) > 1e-6:
+                mean_joints, R_g = resample_to_prior_rate(mean_joints, R_g, ctx.frame_step)
+            T = mean_joints.shape[1]
             if T >= ctx.window:
-                zeros = torch.zeros_like(posed["betas"])[:, None]
-                mean_joints = ctx.body_model(zeros, posed["global_orient"], posed["body_pose"], posed["transl"],
-                                             return_vertices=False).joints[..., :22, :]
                 stride = 1 if T == ctx.window else ctx.motion_stride
-                feats = window_features(mean_joints, posed["R_global"], ctx.window, stride)
+                feats = window_features(mean_joints, R_g, ctx.window, stride)
                 terms["motion"] = E.motion_prior(feats, ctx.motion_prior, ctx.motion_energy)
         if w.w_pose:
             terms["pose"] = E.pose_prior(self.body.pose_z)
