@@ -230,3 +230,19 @@ def test_sixty_fps_keypoints_are_fitted_with_the_prior_at_thirty(tmp_path):
     assert len(res["frame_ids"]) == 60  # one row per input frame
     e = world_errors(res, np.load(scene / "gt.npz"))
     assert e["w_mpjpe_cm"] < 10.0, e
+
+
+def test_shipped_fit_configs_load_and_name_their_phases():
+    root = Path(__file__).resolve().parent.parent
+    default = config.load(FitConfig, root / "configs" / "fit" / "default.yaml")  # the link to the packaged file
+    default.validate()
+    assert [p.name for p in default.chunks.phases] == ["a", "b", "c"]
+    assert default.chunks.phases[0].free == ["cameras"] and default.chunks.phases[2].anchor_first_root
+    authors = config.load(FitConfig, root / "configs" / "fit" / "authors.yaml")
+    authors.validate()
+    assert [p.iters for p in authors.chunks.phases] == [2000, 1000, 1000] and authors.final.phases[0].iters == 2000
+    assert (authors.motion_energy, authors.robust, authors.stitch_len) == ("mu2", "l2", 2)
+    assert authors.chunks.phases[2].weights.w_joint_smooth == 0.5 and authors.chunks.phases[0].weights.w_betas == 100.0
+    with pytest.raises(InputError, match="unknown variable group"):
+        default.chunks.phases[0].free = ["cameras", "elbows"]
+        default.validate()
