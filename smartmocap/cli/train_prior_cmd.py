@@ -71,14 +71,21 @@ def resolve_config(args: argparse.Namespace, kind: str | None = None, what: str 
 
 
 def run(args: argparse.Namespace) -> int:
+    from smartmocap.priors.train import train_prior
+
+    return run_training(resolve_config(args), args, train_prior)
+
+
+def run_training(cfg, args: argparse.Namespace, train) -> int:
+    """Run ``train(cfg, resume=..., overwrite=...)``: exit status 1 with the message on a NaN/inf
+    loss; rank 0 names the files it wrote."""
     import os
     import sys
 
-    from smartmocap.priors.train import NonFiniteLossError, train_prior
+    from smartmocap.priors.train import NonFiniteLossError
 
-    cfg = resolve_config(args)
     try:
-        run_dir = train_prior(cfg, resume=args.resume, overwrite=args.overwrite)
+        run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
     except NonFiniteLossError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -38,18 +38,7 @@ def resolve_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    import os
-    import sys
-
-    from smartmocap.priors.train import NonFiniteLossError
+    from smartmocap.cli.train_prior_cmd import run_training
     from smartmocap.regressor.train import train_regressor
 
-    cfg = resolve_config(args)
-    try:
-        run_dir = train_regressor(cfg, resume=args.resume, overwrite=args.overwrite)
-    except NonFiniteLossError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    if int(os.environ.get("RANK", "0")) == 0:
-        print(f"wrote {run_dir / 'weights.pt'} (log: {run_dir / 'log.csv'}, curves: {run_dir / 'loss.png'})")
-    return 0
+    return run_training(resolve_config(args), args, train_regressor)
