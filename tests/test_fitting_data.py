@@ -166,3 +166,13 @@ def test_inconsistent_shapes_are_refused(scene):
         replace(d, frame_ids=d.frame_ids[:-1])
     with pytest.raises(ValueError, match="K must be"):
         replace(d, K=d.K[:2])
+
+
+def test_chunks_of_unequal_length_are_padded_with_unseen_frames(scene):
+    data = FitData.from_sequence(scene[0])
+    c = data.chunk([0, 20], 12, lengths=[12, 7])
+    assert c.kp2d.shape[:3] == (2, data.num_cameras, 12)
+    assert torch.equal(c.kp2d[1, :, :7], data.kp2d[:, 20:27]) and torch.equal(c.conf[1, :, :7], data.conf[:, 20:27])
+    assert (c.conf[1, :, 7:] == 0).all() and c.frame_ids[1].tolist() == list(range(20, 27)) + [26] * 5
+    with pytest.raises(ValueError, match="lengths"):
+        data.chunk([0], 5, lengths=[6])

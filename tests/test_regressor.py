@@ -20,7 +20,7 @@ from smartmocap.io.formats import FORMATS
 from smartmocap.regressor.estimates import ViewEstimate, empty_view, load_regress, save_regress
 from smartmocap.regressor.layout import FORMAT_MASKS, NUM_POINTS, UNION_NAMES, to_union, union_index
 from smartmocap.regressor.model import BodyRegressor, RegressorNetConfig
-from smartmocap.regressor.normalize import _fill_nearest, normalize_keypoints, pixels_to_normalized
+from smartmocap.regressor.normalize import fill_nearest, normalize_keypoints, pixels_to_normalized
 from smartmocap.regressor.synthesis import ParamWindowDataset, ViewSamplerConfig, render_views, union_regressor
 from smartmocap.regressor.task import LossWeights, RegressorTask, RenderedViews
 from smartmocap.regressor.train import RegressorTrainConfig, load_config, train_regressor
@@ -112,7 +112,7 @@ def test_frames_without_detection_are_masked_and_take_the_nearest_box():
     for t, src in ((0, 1), (2, 1), (3, 4), (5, 4)):
         assert torch.equal(box[0, t], box[0, src])
     vals = torch.arange(5.0)[None, :, None]
-    filled = _fill_nearest(vals, torch.tensor([[False, True, False, False, True]]))
+    filled = fill_nearest(vals, torch.tensor([[False, True, False, False, True]]))
     assert filled[0, :, 0].tolist() == [1.0, 1.0, 1.0, 4.0, 4.0]
 
 

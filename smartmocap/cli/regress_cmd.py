@@ -60,12 +60,15 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import numpy as np
+    import torch
 
     from smartmocap import __version__, config
+    from smartmocap.body.model import load_body_model
     from smartmocap.errors import InputError
     from smartmocap.io.sequence import load_sequence
     from smartmocap.regressor.estimates import save_regress
     from smartmocap.regressor.infer import regress_sequence
+    from smartmocap.regressor.train import load_regressor
 
     cfg: RegressConfig = config.resolve(args, implied={"sequence": args.sequence_arg})
     out = Path(cfg.out)
@@ -73,27 +76,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(out / "regress.npz", "already exists (pass --overwrite to replace it)")
     if out.exists() and not out.is_dir():
         raise InputError(out, "output path exists and is not a folder")
+    if cfg.device != "cpu" and not torch.cuda.is_available():
+        raise InputError(None, f"device {cfg.device!r} requested but CUDA is not available")
     seq = load_sequence(cfg.sequence)
-    model = None
-    if cfg.weights is not None:
-        from smartmocap.regressor.train import load_regressor
-
-        model = load_regressor(cfg.weights)
-    body_model = None
-    if cfg.use_pare:
-        from smartmocap.body.model import load_body_model
-
-        body_model = load_body_model(cfg.body_model)
-    if model is not None or cfg.device != "cpu":
-        import torch
-
-        if cfg.device != "cpu" and not torch.cuda.is_available():
-            raise InputError(None, f"device {cfg.device!r} requested but CUDA is not available")
-        if model is None:
-            from smartmocap.regressor.train import load_regressor
-
-            model = load_regressor()
-        model = model.to(cfg.device)
+    model = load_regressor(cfg.weights).to(cfg.device)  # None: the shipped weights
+    body_model = load_body_model(cfg.body_model) if cfg.use_pare else None
     views, info = regress_sequence(seq, model=model, use_pare=cfg.use_pare, body_model=body_model)
     out.mkdir(parents=True, exist_ok=True)
     save_regress(out / "regress.npz", seq.camera_names, seq.frame_ids, views, overwrite=cfg.overwrite)

@@ -148,12 +148,14 @@ class FitData:
                        K=self.K[idx], dist=self.dist[idx], image_size=self.image_size[idx], moving=self.moving[idx],
                        camera_names=names)
 
-    def chunk(self, starts: Tensor | SequenceABC[int], length: int) -> FitData:
+    def chunk(self, starts: Tensor | SequenceABC[int], length: int, lengths: SequenceABC[int] | None = None) -> FitData:
         """N chunks of ``length`` frames starting at ``starts (N,)``, stacked on a leading axis.
 
         -> FitData with ``kp2d (N, C, L, K, 2)``, ``conf (N, C, L, K)``, ``frame_ids (N, L)``
-        (copies, ``L = length``); the per-camera tensors are shared. Raises ValueError when a
-        chunk leaves the frame axis or the data is already chunked.
+        (copies, ``L = length``); the per-camera tensors are shared. ``lengths (N,)``: the real
+        frames of each chunk; the rest is padding, the chunk's last real frame repeated with zero
+        confidence (the fitter's stitched groups of unequal length). Raises ValueError when a
+        chunk's real frames leave the frame axis or the data is already chunked.
         """
         if self.batch_shape:
             raise ValueError(f"chunk() needs unbatched data; this FitData has batch shape {self.batch_shape}")
@@ -161,11 +163,17 @@ class FitData:
         length, T = int(length), self.num_frames
         if length < 1 or starts_t.numel() == 0:
             raise ValueError(f"need at least one chunk of length >= 1 (got {starts_t.numel()} of length {length})")
-        if int(starts_t.min()) < 0 or int(starts_t.max()) + length > T:
-            raise ValueError(f"chunks of {length} frames starting at {starts_t.tolist()} leave the {T} frames")
-        idx = starts_t[:, None] + torch.arange(length, device=starts_t.device)  # (N, L)
-        return replace(self, kp2d=self.kp2d[:, idx].movedim(1, 0), conf=self.conf[:, idx].movedim(1, 0),
-                       frame_ids=self.frame_ids[idx])
+        real = torch.full_like(starts_t, length) if lengths is None else \
+            torch.as_tensor(lengths, dtype=torch.int64).reshape(-1).to(starts_t.device)
+        if real.shape != starts_t.shape or int(real.min()) < 1 or int(real.max()) > length:
+            raise ValueError(f"lengths {real.tolist()} must be one per chunk, in 1..{length}")
+        if int(starts_t.min()) < 0 or int((starts_t + real).max()) > T:
+            raise ValueError(f"chunks of {real.tolist()} frames starting at {starts_t.tolist()} leave the {T} frames")
+        ar = torch.arange(length, device=starts_t.device)
+        idx = starts_t[:, None] + torch.minimum(ar[None], real[:, None] - 1)  # (N, L), padding repeats the last frame
+        pad = ar[None] >= real[:, None]  # (N, L)
+        conf = self.conf[:, idx].movedim(1, 0).masked_fill(pad[:, None, :, None], 0.0)
+        return replace(self, kp2d=self.kp2d[:, idx].movedim(1, 0), conf=conf, frame_ids=self.frame_ids[idx])
 
     # -- derived ---------------------------------------------------------------------------------
     def visible_cameras(self) -> Tensor:

@@ -42,7 +42,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from smartmocap.geometry.rotations import quaternion_to_axis_angle
+from smartmocap.geometry.rotations import matrix_to_axis_angle
 from smartmocap.priors.energy import DEFAULT_ENERGY, motion_energy, pose_energy
 
 ROBUST_KINDS: tuple[str, ...] = ("l2", "gm")
@@ -193,29 +193,6 @@ def pose_prior(z: Tensor, normalize: bool = True) -> Tensor:
     return sq.mean(-1)
 
 
-def _safe_matrix_to_axis_angle(R: Tensor) -> Tensor:
-    """Rotation matrices ``(..., 3, 3)`` -> axis-angle ``(..., 3)`` with finite gradients everywhere.
-
-    The same branch choice as :func:`smartmocap.geometry.rotations.matrix_to_quaternion`, but the
-    square roots of the candidate magnitudes are taken of ``max(x, tiny)``: at the identity (and
-    at any 180-degree rotation) some candidates are exactly 0, and ``sqrt``'s backward there is
-    ``0 / 0 = NaN``, which the library version lets through (its gradient at the identity is NaN).
-    """
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    q_abs2 = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    q_abs = q_abs2.clamp_min(1e-12).sqrt()
-    a21, a12, a02, a20, a10, a01 = R[..., 2, 1], R[..., 1, 2], R[..., 0, 2], R[..., 2, 0], R[..., 1, 0], R[..., 0, 1]
-    cand = torch.stack([
-        torch.stack([q_abs2[..., 0], a21 - a12, a02 - a20, a10 - a01], -1),
-        torch.stack([a21 - a12, q_abs2[..., 1], a10 + a01, a02 + a20], -1),
-        torch.stack([a02 - a20, a10 + a01, q_abs2[..., 2], a21 + a12], -1),
-        torch.stack([a10 - a01, a20 + a02, a21 + a12, q_abs2[..., 3]], -1),
-    ], -2) / (2.0 * q_abs[..., None].clamp_min(0.1))
-    best = q_abs.argmax(-1)
-    q = torch.gather(cand, -2, best[..., None, None].expand(best.shape + (1, 4))).squeeze(-2)
-    return quaternion_to_axis_angle(q)
-
-
 def pose_prior_from_pose(body_pose: Tensor, model: Any, kind: str = "mu2", normalize: bool = True) -> Tensor:
     """Pose-prior energy of explicit body poses: mean over frames of
     :func:`smartmocap.priors.energy.pose_energy`.
@@ -225,10 +202,10 @@ def pose_prior_from_pose(body_pose: Tensor, model: Any, kind: str = "mu2", norma
     ``kind``: ``"mu2"`` (default, ``||mu(body_pose)||^2``: :func:`pose_prior` of the encoder mean,
     with the same ``normalize``), ``"kl"``, ``"rec"`` or ``"elbo"`` (see ``pose_energy``). For the
     fitter that optimizes the VPoser latent itself (the paper), use :func:`pose_prior` on ``z``.
-    Matrices are converted with finite gradients at the identity.
+    Matrices are converted by ``geometry.rotations.matrix_to_axis_angle`` (finite gradients at the identity).
     """
     if body_pose.dim() >= 4 and body_pose.shape[-2:] == (3, 3):
-        aa = _safe_matrix_to_axis_angle(body_pose)  # (..., T, 21, 3)
+        aa = matrix_to_axis_angle(body_pose)  # (..., T, 21, 3)
     elif body_pose.dim() >= 3 and body_pose.shape[-1] == 3:
         aa = body_pose
     elif body_pose.dim() >= 2 and body_pose.shape[-1] % 3 == 0:

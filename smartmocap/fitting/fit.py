@@ -204,24 +204,7 @@ def _pad_states(states: list[State]) -> State:
                  None if states[0].log_focal is None else torch.cat([s.log_focal for s in states]))
 
 
-def _chunk_data(data: FitData, starts: list[int], lengths: list[int], L: int) -> FitData:
-    """Chunked data for problems starting at ``starts`` with ``lengths`` real frames, padded to L
-    with frames of zero confidence."""
-    T = data.num_frames
-    safe = [min(s, max(T - L, 0)) for s in starts]
-    if all(s == s2 for s, s2 in zip(starts, safe)) and all(n == L for n in lengths) and T >= L:
-        return data.chunk(starts, L)
-    # gather frame indices, clamped, with padding masked
-    idx = torch.stack([torch.clamp(torch.arange(L) + s, max=T - 1) for s in starts])  # (N, L)
-    real = torch.stack([torch.arange(L) < n for n in lengths])  # (N, L)
-    kp = data.kp2d[:, idx].movedim(1, 0)  # (N, C, L, K, 2)
-    conf = data.conf[:, idx].movedim(1, 0) * real[:, None, :, None].to(data.conf)
-    return FitData(kp2d=kp, conf=conf, K=data.K, dist=data.dist, image_size=data.image_size, moving=data.moving,
-                   frame_ids=data.frame_ids[idx], fps=data.fps, camera_names=data.camera_names,
-                   keypoint_format=data.keypoint_format)
-
-
-def _sequence_result(state: State, data: FitData, ctx: EnergyContext, T: int) -> dict[str, Any]:
+def _sequence_result(state: State, data: FitData, ctx: EnergyContext) -> dict[str, Any]:
     """A one-problem state (or chunks, merged after stitching them) as a result dict."""
     s = state
     if len(s.starts) > 1:
@@ -239,7 +222,7 @@ def _sequence_result(state: State, data: FitData, ctx: EnergyContext, T: int) ->
 def _run(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, name: str, cfg: FitConfig,
          reports: list[dict]) -> State:
     L = state.transl.shape[1]
-    cdata = _chunk_data(data, state.starts, state.lengths, L)
+    cdata = data.chunk(state.starts, L, state.lengths)
     refine = cfg.refine_focal and not cfg.known_cameras
     problem = _problem(state, data.moving, data.K, refine_focal=refine)
     reps = run_stage(problem, cdata, ctx, stage_cfg, name, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
@@ -352,7 +335,7 @@ def fit(cfg: FitConfig) -> Path:
         t0 = time.time()
         st = compute()
         timings[name] = time.time() - t0
-        save_stage(out, k, name, _sequence_result(st, data, ctx, T))
+        save_stage(out, k, name, _sequence_result(st, data, ctx))
         _save_state(out, k, name, st, reports, timings)
         return st
 
@@ -394,7 +377,7 @@ def fit(cfg: FitConfig) -> Path:
         state = step(k, f"stitch{level}", do_stitch)
     # 4 final
     state = step(k + 1, "final", lambda: _run(state, data, ctx, cfg.final, "final", cfg, reports))
-    result = _sequence_result(state, data, ctx, T)
+    result = _sequence_result(state, data, ctx)
     from smartmocap.io.results import save_result
 
     save_result(out / "result.npz", result, overwrite=True)

@@ -35,7 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from smartmocap.geometry.rotations import project_to_so3
 from smartmocap.regressor.estimates import ViewEstimate
+from smartmocap.regressor.normalize import fill_nearest
 
 
 @dataclass
@@ -59,13 +61,13 @@ class SequenceInit:
     info: dict = field(default_factory=dict)
 
 
-def chordal_mean(R: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
-    """Weighted chordal L2 mean of rotations ``R (M, 3, 3)`` -> ``(3, 3)`` (SVD projection to SO(3))."""
-    w = np.ones(len(R)) if w is None else np.asarray(w, dtype=np.float64)
-    M = np.einsum("m,mij->ij", w, R)
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+def chordal_mean(R: np.ndarray, w: np.ndarray | None = None, axis: int = 0) -> np.ndarray:
+    """Weighted chordal L2 mean of rotations ``R (..., M, 3, 3)`` over ``axis`` (of the leading
+    dims) -> ``(..., 3, 3)``: the weighted sum projected to SO(3) (``geometry.rotations.project_to_so3``)."""
+    R = np.moveaxis(np.asarray(R, dtype=np.float64), axis, -3)
+    w = np.ones(R.shape[:-2]) if w is None else np.moveaxis(np.asarray(w, dtype=np.float64), axis, -1)
+    M = np.einsum("...m,...mij->...ij", w, R)
+    return project_to_so3(torch.from_numpy(M)).numpy()
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -73,20 +75,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _fill_nearest(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """``x (T, ...)`` with rows where ``ok (T,)`` is False set to the nearest ok row."""
+    """``x (T, ...)`` with rows where ``ok (T,)`` is False set to the nearest ok row
+    (``regressor.normalize.fill_nearest``, the rule the regressor's input uses)."""
     if ok.all() or not ok.any():
         return x
-    idx = np.flatnonzero(ok)
-    t = np.arange(len(ok))
-    pos = np.clip(np.searchsorted(idx, t), 1, len(idx) - 1) if len(idx) > 1 else np.zeros_like(t)
-    if len(idx) > 1:
-        left, right = idx[pos - 1], idx[pos]
-        near = np.where(np.abs(t - left) <= np.abs(right - t), left, right)
-    else:
-        near = np.full_like(t, idx[0])
-    out = x.copy()
-    out[~ok] = x[near[~ok]]
-    return out
+    flat = torch.from_numpy(np.ascontiguousarray(x).reshape(len(ok), -1))
+    return fill_nearest(flat, torch.from_numpy(np.asarray(ok, dtype=bool))).numpy().reshape(x.shape)
 
 
 def camera_from_up_and_heading(up_c: np.ndarray, forward_c: np.ndarray) -> np.ndarray:
@@ -204,18 +198,14 @@ def init_from_views(views: list[ViewEstimate], moving: np.ndarray, body_model, p
 
 
 def _root_orientation(Rb, R_w2c, conf, cams) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame the chordal mean over ``cams`` of ``R_w2c^T R_bc`` -> ``(T, 3, 3)``, seen ``(T,)``."""
-    T = Rb.shape[1]
-    out = np.full((T, 3, 3), np.nan)
-    seen = np.zeros(T, dtype=bool)
+    """Per frame the confidence-weighted chordal mean over ``cams`` of ``R_w2c^T R_bc`` -> ``(T, 3, 3)``, seen ``(T,)``."""
     idx = np.flatnonzero(cams)
-    for t in range(T):
-        cs = [c for c in idx if conf[c, t] > 0]
-        if not cs:
-            continue
-        Rs = np.stack([R_w2c[c, t].T @ Rb[c, t] for c in cs])
-        out[t] = chordal_mean(Rs, conf[cs, t])
-        seen[t] = True
+    w = np.where(conf[idx] > 0, conf[idx], 0.0)  # (Ci, T)
+    seen = w.sum(0) > 0
+    Rw = np.einsum("ctji,ctjk->ctik", np.nan_to_num(R_w2c[idx]), np.nan_to_num(Rb[idx]))  # (Ci, T, 3, 3)
+    out = np.full(Rb.shape[1:], np.nan)
+    if seen.any():
+        out[seen] = chordal_mean(Rw[:, seen], w[:, seen], axis=0)
     return out, seen
 
 
@@ -252,12 +242,11 @@ def _pelvis_from_rays(P, R_w2c, t_w2c, conf, min_angle_deg: float = 5.0) -> tupl
         b += w[:, None] * np.einsum("tij,tj->ti", M, o)
         dirs[c] = np.where((w > 0)[:, None], d, np.nan)
     # a frame counts where two seen rays are at least min_angle apart
-    ok = np.zeros(T, dtype=bool)
-    cmin = np.cos(np.radians(min_angle_deg))
-    for t in range(T):
-        ds = dirs[:, t][np.isfinite(dirs[:, t, 0])]
-        if len(ds) >= 2 and (np.abs(ds @ ds.T) < cmin).any():
-            ok[t] = True
+    d = np.nan_to_num(dirs)  # unseen: zero vectors, |cos| 0 ...
+    seen = np.isfinite(dirs[..., 0])
+    cos = np.abs(np.einsum("atk,btk->tab", d, d))  # (T, C, C)
+    pair = seen.T[:, :, None] & seen.T[:, None, :]  # ... so only seen pairs count
+    ok = (pair & (cos < np.cos(np.radians(min_angle_deg)))).any((1, 2))
     out = np.full((T, 3), np.nan)
     if ok.any():
         out[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]

@@ -17,7 +17,7 @@ from smartmocap.geometry.rotations import matrix_to_axis_angle
 
 
 def make_result(global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor, betas: torch.Tensor,
-                R_w2c: torch.Tensor, t_w2c: torch.Tensor, K: torch.Tensor, data, ctx, extra: dict[str, Any] | None = None
+                R_w2c: torch.Tensor, t_w2c: torch.Tensor, K: torch.Tensor, data, ctx
                 ) -> dict[str, Any]:
     """``global_orient (T, 3, 3)``, ``body_pose (T, 21, 3, 3)``, ``transl (T, 3)``, ``betas (10,)``,
     cameras ``R_w2c (C, T, 3, 3)``, ``t_w2c (C, T, 3)``, ``K (C, 3, 3)``, the (unchunked) fit data
@@ -44,8 +44,6 @@ def make_result(global_orient: torch.Tensor, body_pose: torch.Tensor, transl: to
         "moving": data.moving.cpu().numpy().astype(bool), "frame_ids": data.frame_ids.cpu().numpy().astype(np.int64),
         "fps": np.float32(data.fps), "kp2d_pred": uv.cpu().numpy(), "kp2d_obs": obs.cpu().numpy(),
     }
-    if extra:
-        res.update(extra)
     return res
 
 

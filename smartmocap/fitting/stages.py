@@ -7,7 +7,8 @@
   ``anchor_first_root`` zeroes the gradient of frame 0's root translation and orientation;
 - Adam (two learning rates: cameras, body) or L-BFGS with a strong-Wolfe line search, on the sum
   of the N problems' energies (they share no variables, so each one's gradient is its own);
-- every ``CHECK_EVERY`` steps one host sync reads the energies: a NaN/inf energy restores the
+- every ``CHECK_EVERY`` steps one host sync reads the last step's energy and whether every
+  variable is finite: a NaN/inf restores the
   last good state and halves the learning rates (a *rollback*, reported; after
   ``MAX_ROLLBACKS`` the phase stops at the good state); the phase stops early when the total
   improved by less than ``tol`` (relative) over ``patience`` steps.
@@ -120,20 +121,22 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
                 mask_grads()
                 return loss
 
-            opt.step(closure)
+            last = opt.step(closure).detach()
         else:
             opt.zero_grad(set_to_none=True)
             total, _ = _evaluate(problem, data, ctx, phase)
-            total.sum().backward()
+            last = total.sum()
+            last.backward()
             mask_grads()
             opt.step()
+            last = last.detach()
         it += 1
         if pbar is not None:
             pbar.update(1)
         if it % CHECK_EVERY == 0 or it == phase.iters:
-            with torch.no_grad():
-                e, _ = _evaluate(problem, data, ctx, phase)
-            value = float(e.sum())  # the host sync
+            # the energy before this step and finite variables after it: one host sync, no extra evaluation
+            finite = torch.stack([torch.isfinite(p).all() for p in params]).all()
+            value = float(torch.where(finite, last, torch.full_like(last, float("nan"))))
             if not math.isfinite(value):
                 problem.load_state_dict(good)
                 report.rollbacks += 1

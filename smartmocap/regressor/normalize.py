@@ -41,7 +41,7 @@ def pixels_to_normalized(uv: Tensor, K: Tensor, dist: Tensor | None = None) -> T
     return torch.stack([x, y], -1)
 
 
-def _fill_nearest(values: Tensor, ok: Tensor) -> Tensor:
+def fill_nearest(values: Tensor, ok: Tensor) -> Tensor:
     """``values (..., T, D)`` with rows where ``ok (..., T)`` is False replaced by the nearest ok row
     in time (ties: the earlier); rows of sequences with no ok frame are left as they are."""
     T = ok.shape[-1]
@@ -77,7 +77,7 @@ def normalize_keypoints(kp2d: Tensor, K: Tensor, dist: Tensor | None = None) -> 
     centre = torch.where(frame_ok[..., None], 0.5 * (lo + hi), torch.zeros_like(lo))
     scale = torch.where(frame_ok, (hi - lo).amax(-1), torch.ones_like(lo[..., 0])).clamp_min(MIN_SCALE)
     box = torch.cat([centre, scale.log()[..., None]], -1)  # (..., T, 3)
-    box = _fill_nearest(box, frame_ok)
+    box = fill_nearest(box, frame_ok)
     rel = (xn - box[..., None, :2]) / box[..., None, 2:].exp()
     keep = det & frame_ok[..., None]
     points = torch.cat([rel, conf[..., None]], -1) * keep[..., None]

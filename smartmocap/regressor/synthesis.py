@@ -197,11 +197,9 @@ def sample_cameras(pelvis_w: np.ndarray, cfg: ViewSamplerConfig, rng: np.random.
     aim_z = rng.uniform(0.6, 1.2, B)
     rng3 = np.sqrt(dist ** 2 + (height - aim_z) ** 2)  # distance to the aim point
     f = _uniform(rng, cfg.focal_x_width, B) * W
-    body_px = f * 1.75 / rng3
     f_lo = cfg.body_px_fraction[0] * H * rng3 / 1.75
     f_hi = cfg.body_px_fraction[1] * H * rng3 / 1.75
     f = np.clip(f, f_lo, np.maximum(f_hi, f_lo))
-    del body_px
     K = np.zeros((B, 3, 3))
     K[:, 0, 0] = K[:, 1, 1] = f
     K[:, 0, 2] = (W - 1) / 2 + rng.uniform(-0.02, 0.02, B) * W

@@ -137,12 +137,16 @@ class RegressorTask:
     def __init__(self, net: RegressorNetConfig, views: ViewSamplerConfig, weights: LossWeights, body_model,
                  fps: float = 30.0):
         self.net, self.views, self.w = net, views, weights
-        self.body_model = body_model
+        self.body_model = body_model  # poses the predictions, on the training device
+        self.render_model = body_model  # renders the views, always on the CPU (a copy once the other moves)
         self.regressor = union_regressor(body_model)
         self.fps = fps
 
     def to(self, device: torch.device) -> RegressorTask:
-        self.body_model = self.body_model.to(device)
+        if device.type != "cpu":
+            import copy
+
+            self.body_model = copy.deepcopy(self.render_model).to(device)
         return self
 
     def build_model(self) -> nn.Module:
@@ -155,9 +159,8 @@ class RegressorTask:
         if "points" not in batch:  # motion windows: render a random view of each
             seed = int(torch.randint(0, 2 ** 62, (1,), generator=generator, device=generator.device).item())
             params = {k: batch[k] for k in ("global_orient", "body_pose", "transl")}
-            batch = render_views(params, self.body_model.cpu() if device.type != "cpu" else self.body_model,
-                                 self.regressor, self.views, np.random.default_rng(seed), self.fps)
-            self.body_model.to(device)
+            batch = render_views(params, self.render_model, self.regressor, self.views, np.random.default_rng(seed),
+                                 self.fps)
         return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
     def loss(self, model, batch, device, generator, w_kl):
