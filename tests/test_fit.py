@@ -222,14 +222,20 @@ def test_sixty_fps_keypoints_are_fitted_with_the_prior_at_thirty(tmp_path):
     scene = tmp_path / "scene"
     make_scene(SynthConfig(out=str(scene), rig="static-ring", num_cameras=3, frames=60, fps=60.0, seed=6))
     out = tmp_path / "fit"
-    fit(_fast_cfg(scene, out))
+    fit(_fast_cfg(scene, out, output_rows="prior"))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fps"] == 60.0 and summary["prior_frame_step"] == 2.0
     assert any("motion" in r["terms_end"] for r in summary["stages"])  # 60 frames = 30 prior frames: one window
-    res = load_result(out / "result.npz")
-    assert len(res["frame_ids"]) == 60  # one row per input frame
-    e = world_errors(res, np.load(scene / "gt.npz"))
+    full = load_result(sorted((out / "stages").glob("*_final.npz"))[0])
+    assert len(full["frame_ids"]) == 60  # stage files: one row per input frame
+    e = world_errors(full, np.load(scene / "gt.npz"))
     assert e["w_mpjpe_cm"] < 10.0, e
+    res = load_result(out / "result.npz")  # output_rows=prior: the 30 fps grid, every other input frame
+    assert res["fps"] == 30.0 and len(res["frame_ids"]) == 30 and summary["output_rows"]["rows"] == 30
+    assert np.array_equal(res["input_frame"], full["frame_ids"][::2].astype(np.float64))
+    assert np.allclose(res["joints"], full["joints"][::2], atol=1e-5)
+    assert np.allclose(res["R_w2c"], full["R_w2c"][:, ::2], atol=1e-5)
+    assert np.array_equal(res["kp2d_obs"], full["kp2d_obs"][:, ::2], equal_nan=True)
 
 
 def test_shipped_fit_configs_load_and_name_their_phases():

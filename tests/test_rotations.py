@@ -78,3 +78,20 @@ def test_geodesic_angle():
     ang = torch.linspace(0.0, 3.0, 10, dtype=torch.float64)
     R2 = R1 @ rot.rotation_about_z(ang)
     assert torch.allclose(rot.geodesic_angle(R1, R2), ang, atol=1e-7)
+
+
+def test_slerp_matrices_interpolates_along_the_shortest_arc():
+    from smartmocap.geometry.rotations import rotation_about_z, slerp_matrices
+
+    angles = torch.tensor([0.0, 1.0, 3.0], dtype=torch.float64)
+    R = rotation_about_z(angles)  # (3, 3, 3)
+    out = slerp_matrices(R, torch.tensor([0.0, 0.5, 1.0, 1.25, 2.0, 5.0], dtype=torch.float64))
+    expect = rotation_about_z(torch.tensor([0.0, 0.5, 1.0, 1.5, 3.0, 3.0], dtype=torch.float64))  # clamped at the end
+    assert torch.allclose(out, expect, atol=1e-9)
+    # across the +-pi seam: 3.0 rad to -3.0 rad passes through pi, not through 0
+    R2 = rotation_about_z(torch.tensor([3.0, -3.0], dtype=torch.float64))
+    mid = slerp_matrices(R2, torch.tensor([0.5], dtype=torch.float64))
+    assert torch.allclose(mid[0], rotation_about_z(torch.tensor(math.pi, dtype=torch.float64)), atol=1e-9)
+    # extra batch axes: (T, J, 3, 3)
+    Rb = torch.stack([R, R.flip(0)], 1)
+    assert slerp_matrices(Rb, torch.tensor([0.5], dtype=torch.float64)).shape == (1, 2, 3, 3)

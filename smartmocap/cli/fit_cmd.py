@@ -2,7 +2,7 @@
 
   smartmocap synth --rig phones --out S && smartmocap fit S --out R
   smartmocap fit SEQ --out DIR --config configs/fit/authors.yaml --cameras cam1,cam8 --frames 0:300
-  smartmocap fit SEQ --out DIR --set final.phases.0.iters=500 --device cuda
+  smartmocap fit SEQ --out DIR --set motion_stride=3 --set output_rows=prior --device cuda
 
 Stages (docs/ARCHITECTURE.md): 1 initialize from the keypoint regressor (or PARE outputs in
 regressor/<camera>/), 2 optimize 25-frame chunks (all batched), 3 stitch neighbouring chunks and
@@ -11,11 +11,23 @@ optimize, repeated until one sequence remains, 4 optimize the whole sequence. Wr
 (the result after every stage) and DIR/summary.json (energies, timings, initializer, rollbacks).
 --known-cameras takes the cameras from cameras.yaml's extrinsics and keeps them fixed (the
 calibrated oracle). The default settings are configs/fit/default.yaml.
+
+Batch (docs/BATCH.md): --batch MANIFEST fits every sequence of a YAML manifest, each in its own
+process (log: OUT/fit.log), --workers at a time, into --out ROOT; finished entries are skipped,
+interrupted ones resumed; ROOT/batch_summary.json lists every entry's status. --index I fits only
+the manifest's I-th entry (0-based), e.g. in a SLURM array job (scripts/slurm_fit.sh):
+
+  smartmocap fit --batch manifest.yaml --out runs/batch --workers 2
+  smartmocap fit --batch manifest.yaml --out runs/batch --index $SLURM_ARRAY_TASK_ID --no-progress
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from smartmocap.errors import InputError
 
 HELP = "fit SMPL motion and the cameras' poses to a sequence folder's keypoints"
 
@@ -37,9 +49,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     field(p, FitConfig, "resume", "--resume", const=True, help="continue from the last completed stage")
     field(p, FitConfig, "overwrite", "--overwrite", const=True, help="replace an existing result")
     field(p, FitConfig, "progress", "--no-progress", const=False, help="no progress bars")
+    b = p.add_argument_group("batch (docs/BATCH.md)")
+    b.add_argument("--batch", type=Path, metavar="MANIFEST",
+                   help="fit every sequence of this YAML manifest (instead of SEQ); --out is the output root")
+    b.add_argument("--workers", type=int, metavar="N", help="with --batch: sequences fitted at a time (default: 1)")
+    b.add_argument("--index", type=int, metavar="I",
+                   help="with --batch: fit only the manifest's I-th entry (0-based; e.g. $SLURM_ARRAY_TASK_ID)")
+
+
+BATCH_REFUSED = {"config": "--config", "cameras": "--cameras", "frames": "--frames"}
+"""Per-sequence options that the manifest gives in batch mode (``defaults:`` or per entry)."""
+BATCH_OWN = ("out", "resume", "overwrite", "progress")
+"""Config keys the batch itself uses rather than passing on (the output root, the plan, the bar)."""
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.batch is not None:
+        return run_batch(args)
+    for flag, value in (("--workers", args.workers), ("--index", args.index)):
+        if value is not None:
+            raise InputError(None, f"{flag} goes with --batch MANIFEST")
+    return run_single(args)
+
+
+def run_single(args: argparse.Namespace) -> int:
+    """One sequence (SEQ)."""
     from smartmocap import config
     from smartmocap.fitting.config import DEFAULT_CONFIG_FILE
     from smartmocap.fitting.fit import fit
@@ -54,3 +88,37 @@ def run(args: argparse.Namespace) -> int:
     out = fit(cfg)
     print(f"wrote {out / 'result.npz'} (stages: {out / 'stages'}, summary: {out / 'summary.json'})")
     return 0
+
+
+def _flag(args: argparse.Namespace, key: str):
+    """The value of config key ``key``'s shortcut flag (None when not given)."""
+    return getattr(args, "config_field:" + key)
+
+
+def _flag_sets(args: argparse.Namespace) -> list[str]:
+    """The shortcut flags given (``--device``, ``--seed``, ...) as ``KEY=VALUE`` overrides for every entry."""
+    out = []
+    for dest, value in vars(args).items():
+        key = dest.removeprefix("config_field:")
+        if key != dest and value is not None and key not in BATCH_OWN:
+            out.append(f"{key}={json.dumps(value)}")  # JSON scalars read back as the same YAML values
+    return out
+
+
+def run_batch(args: argparse.Namespace) -> int:
+    """Every sequence of a manifest (``smartmocap.fitting.batch``); status 1 when any failed."""
+    from smartmocap.fitting.batch import format_report, run_manifest
+
+    if args.sequence_arg is not None:
+        raise InputError(None, f"give either a sequence folder SEQ ({args.sequence_arg}) or --batch MANIFEST, not both")
+    given = {"config": args.config, "cameras": args.cameras_arg, "frames": _flag(args, "frames")}
+    for key, flag in BATCH_REFUSED.items():
+        if given[key] is not None:
+            raise InputError(args.batch, f"{flag} does not go with --batch: set {key}: in the manifest's defaults: "
+                             "or in an entry")
+    report = run_manifest(args.batch, _flag(args, "out"), workers=1 if args.workers is None else args.workers,
+                          index=args.index, overwrite=bool(_flag(args, "overwrite")),
+                          extra_sets=[*_flag_sets(args), *args.config_sets],
+                          progress=_flag(args, "progress") is not False)
+    print(format_report(report))
+    return 1 if report.failed else 0

@@ -27,6 +27,7 @@ COMMANDS: list[tuple[str, str]] = [
     ("train-regressor", "smartmocap.cli.train_regressor_cmd"),
     ("regress", "smartmocap.cli.regress_cmd"),
     ("fit", "smartmocap.cli.fit_cmd"),
+    ("evaluate", "smartmocap.cli.evaluate_cmd"),
 ]
 
 

@@ -1,1 +1,2 @@
-"""Evaluation: alignment and error metrics (the paper's metrics build on these)."""
+"""Evaluation: alignment (``align``), world-aligned errors (``world``) and the paper's metrics
+plus the peers' (``metrics``; ``smartmocap evaluate``, docs/EVALUATION.md)."""

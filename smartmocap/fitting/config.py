@@ -73,6 +73,11 @@ class InitConfig:
     """Keypoint-regressor weights (None: the shipped ones)."""
     use_pare: bool = True
     """Use PARE outputs from regressor/<camera>/ where present."""
+    mvg_hold: Literal["none", "rotations", "poses"] = "none"
+    """When the static cameras come from multi-view geometry (``method`` mvg, or auto where it
+    agrees with the views): hold their ``rotations`` or whole ``poses`` fixed through the chunk
+    and stitch stages (a 25-frame chunk sees less than the whole sequence that placed them); the
+    final stage frees them. ``none``: free throughout."""
 
 
 @dataclass
@@ -87,6 +92,11 @@ class FitConfig:
     """Camera subset by name (None: all cameras of cameras.yaml)."""
     frames: str | None = None
     """Frame range ``A:B`` of the sequence's frame axis (None: all)."""
+    output_rows: Literal["input", "prior"] = "input"
+    """Rows of result.npz: ``input``, one per input frame (``frame_ids`` = the input's frame
+    numbers, ``fps`` = the input's); ``prior``, the motion prior's 30 fps grid from the first
+    frame (``fps`` 30, ``frame_ids`` = grid index, ``input_frame`` = each row's fractional
+    position on the input frame axis; poses interpolated). The same at 30 fps input."""
     device: str = "cpu"
     """``cpu``, ``cuda`` or ``cuda:N``."""
     seed: int = 0

@@ -204,8 +204,11 @@ def _pad_states(states: list[State]) -> State:
                  None if states[0].log_focal is None else torch.cat([s.log_focal for s in states]))
 
 
-def _sequence_result(state: State, data: FitData, ctx: EnergyContext) -> dict[str, Any]:
-    """A one-problem state (or chunks, merged after stitching them) as a result dict."""
+def _sequence_result(state: State, data: FitData, ctx: EnergyContext, rows: torch.Tensor | None = None
+                     ) -> dict[str, Any]:
+    """A one-problem state (or chunks, merged after stitching them) as a result dict; with
+    ``rows (n,)``, fractional positions on the frame axis, the poses interpolated at those rows
+    (:func:`prior_rows`)."""
     s = state
     if len(s.starts) > 1:
         merged, _, _ = _merge_group(s, list(range(len(s.starts))), data.moving, ctx.body_model, ctx.pose_prior)
@@ -215,18 +218,50 @@ def _sequence_result(state: State, data: FitData, ctx: EnergyContext) -> dict[st
     K = data.K.clone()
     if s.log_focal is not None:  # refined focal lengths
         K[:, :2, :2] = K[:, :2, :2] * torch.exp(s.log_focal[0])[:, None, None]
-    return make_result(s.global_orient[0, :n], s.body_pose[0, :n], s.transl[0, :n], s.betas[0], s.R_w2c[0, :, :n],
-                       s.t_w2c[0, :, :n], K, data, ctx)
+    go, bp, tr = s.global_orient[0, :n], s.body_pose[0, :n], s.transl[0, :n]
+    R, t = s.R_w2c[0, :, :n], s.t_w2c[0, :, :n]
+    if rows is None:
+        return make_result(go, bp, tr, s.betas[0], R, t, K, data, ctx)
+    from types import SimpleNamespace
+
+    from smartmocap.geometry.rotations import slerp_matrices
+
+    rows = rows.to(tr.dtype)
+    i0 = rows.floor().long().clamp(max=n - 1)
+    i1 = (i0 + 1).clamp(max=n - 1)
+    a = (rows - i0.to(rows.dtype))[:, None]
+    centres = -(R.transpose(-1, -2) @ t[..., None])[..., 0]  # (C, T, 3) camera centres, world
+    R_r = slerp_matrices(R.transpose(0, 1), rows).transpose(0, 1)  # (C, n, 3, 3)
+    c_r = centres[:, i0] * (1 - a) + centres[:, i1] * a
+    exact = (a[:, 0] == 0)  # rows on an input frame keep its observations
+    kp2d = torch.where(exact[None, :, None, None], data.kp2d[:, i0], torch.full_like(data.kp2d[:, i0], float("nan")))
+    conf = torch.where(exact[None, :, None], data.conf[:, i0], torch.zeros_like(data.conf[:, i0]))
+    ids = data.frame_ids.to(rows.dtype)
+    rows_data = SimpleNamespace(kp2d=kp2d, conf=conf, dist=data.dist, camera_names=data.camera_names, moving=data.moving,
+                                frame_ids=torch.arange(len(rows)), fps=PRIOR_FPS)
+    res = make_result(slerp_matrices(go, rows), slerp_matrices(bp, rows), tr[i0] * (1 - a) + tr[i1] * a, s.betas[0],
+                      R_r, -(R_r @ c_r[..., None])[..., 0], K, rows_data, ctx)
+    res["input_frame"] = (ids[i0] * (1 - a[:, 0]) + ids[i1] * a[:, 0]).cpu().numpy().astype(np.float64)
+    return res
+
+
+def prior_rows(num_frames: int, frame_step: float) -> torch.Tensor | None:
+    """Fractional frame-axis positions ``(n,)`` of the motion prior's 30 fps grid from frame 0, or
+    None when the input already is at 30 fps (``frame_step == 1``)."""
+    if frame_step == 1.0:
+        return None
+    n = int((num_frames - 1) // frame_step) + 1
+    return torch.arange(n, dtype=torch.float64) * frame_step
 
 
 def _run(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, name: str, cfg: FitConfig,
-         reports: list[dict]) -> State:
+         reports: list[dict], hold: str = "none") -> State:
     L = state.transl.shape[1]
     cdata = data.chunk(state.starts, L, state.lengths)
     refine = cfg.refine_focal and not cfg.known_cameras
     problem = _problem(state, data.moving, data.K, refine_focal=refine)
     reps = run_stage(problem, cdata, ctx, stage_cfg, name, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
-                     refine_focal=refine)
+                     refine_focal=refine, hold_static=hold)
     reports += [r.as_dict() for r in reps]
     return _state_from_problem(problem, ctx, state.starts, state.lengths)
 
@@ -235,7 +270,8 @@ RESUME_IGNORED = ("resume", "overwrite", "progress")
 """Config keys that may differ between an interrupted fit and its ``--resume``."""
 
 
-def _save_state(out: Path, index: int, name: str, state: State, reports: list[dict], timings: dict) -> None:
+def _save_state(out: Path, index: int, name: str, state: State, reports: list[dict], timings: dict,
+                init_info: dict) -> None:
     """``stages/<index>_<name>.state.pt``: what ``--resume`` continues from (written atomically)."""
     import os
 
@@ -247,11 +283,11 @@ def _save_state(out: Path, index: int, name: str, state: State, reports: list[di
     if state.log_focal is not None:
         tensors["log_focal"] = state.log_focal.detach().cpu()
     torch.save({"state": tensors, "starts": state.starts, "lengths": state.lengths, "reports": reports,
-                "timings": timings}, tmp)
+                "timings": timings, "init": json.dumps(init_info)}, tmp)
     os.replace(tmp, path)
 
 
-def _load_state(out: Path, index: int, name: str, device) -> tuple[State, list[dict], dict] | None:
+def _load_state(out: Path, index: int, name: str, device) -> tuple[State, list[dict], dict, dict] | None:
     path = out / "stages" / f"{index}_{name}.state.pt"
     if not path.is_file():
         return None
@@ -259,7 +295,7 @@ def _load_state(out: Path, index: int, name: str, device) -> tuple[State, list[d
     st = d["state"]
     state = State(st["global_orient"], st["body_pose"], st["pose_z"], st["transl"], st["betas"], st["R_w2c"],
                   st["t_w2c"], list(d["starts"]), list(d["lengths"]), st.get("log_focal"))
-    return state, list(d["reports"]), dict(d["timings"])
+    return state, list(d["reports"]), dict(d["timings"]), json.loads(d.get("init", "{}"))
 
 
 def _check_resumable(cfg: FitConfig, out: Path) -> None:
@@ -322,6 +358,7 @@ def fit(cfg: FitConfig) -> Path:
     reports: list[dict] = []
     timings: dict[str, float] = {}
     resumed_from = None
+    init_info: dict = {}
 
     def step(k: int, name: str, compute):
         """Run stage ``k`` (or load it when resuming), save its result and state."""
@@ -330,17 +367,17 @@ def fit(cfg: FitConfig) -> Path:
             loaded = _load_state(out, k, name, device)
             if loaded is not None:
                 resumed_from = f"{k}_{name}"
-                st, reports, timings = loaded
+                st, reports, timings, info = loaded
+                init_info.update(info)
                 return st
         t0 = time.time()
         st = compute()
         timings[name] = time.time() - t0
         save_stage(out, k, name, _sequence_result(st, data, ctx))
-        _save_state(out, k, name, st, reports, timings)
+        _save_state(out, k, name, st, reports, timings, init_info)
         return st
 
     # 1 initialization (CPU), then everything on the device
-    init_info: dict = {}
 
     def do_init():
         st, info = initialize(cfg, seq, data_cpu, body_model, pose_prior, motion_prior)
@@ -351,7 +388,10 @@ def fit(cfg: FitConfig) -> Path:
     data = data.to(device)
     ctx = ctx.to(device)
     state = step(0, "init", do_init)
-    summary["init"] = init_info or "resumed"
+    summary["init"] = init_info
+    # static cameras from multi-view geometry are held through the chunk and stitch stages (init.mvg_hold)
+    hold = cfg.init.mvg_hold if init_info.get("method") == "mvg" else "none"
+    summary["held_static_cameras"] = hold
 
     # 2 chunks, batched
     # chunks span chunk_length frames of the prior's 30 fps: more input frames at 60 fps
@@ -360,7 +400,7 @@ def fit(cfg: FitConfig) -> Path:
     overlap = int(round(cfg.chunk_overlap * fstep))
     starts = ch.chunk_starts(T, L, min(overlap, L - 1)) if T > L else [0]
     state = step(1, "chunks", lambda: _run(_to_chunk_worlds(_split_state(state, starts, L), ctx.body_model), data, ctx,
-                                           cfg.chunks, "chunks", cfg, reports))
+                                           cfg.chunks, "chunks", cfg, reports, hold))
     # 3 hierarchical stitching
     k, level = 1, 0
     while len(state.starts) > 1:
@@ -372,16 +412,22 @@ def fit(cfg: FitConfig) -> Path:
             if len(merged) == 1:
                 return merged[0]
             st = _to_chunk_worlds(_pad_states(merged), ctx.body_model)
-            return _run(st, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports)
+            return _run(st, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports, hold)
 
         state = step(k, f"stitch{level}", do_stitch)
     # 4 final
     state = step(k + 1, "final", lambda: _run(state, data, ctx, cfg.final, "final", cfg, reports))
     result = _sequence_result(state, data, ctx)
+    summary["residual_px"] = keypoint_residuals(result, seq.keypoint_format.names)
+    if cfg.output_rows == "prior":
+        rows = prior_rows(T, ctx.frame_step)
+        if rows is not None:
+            result = _sequence_result(state, data, ctx, rows=rows)
+    summary["output_rows"] = {"mode": cfg.output_rows, "rows": int(len(result["frame_ids"])),
+                              "fps": float(result["fps"])}
     from smartmocap.io.results import save_result
 
     save_result(out / "result.npz", result, overwrite=True)
-    summary["residual_px"] = keypoint_residuals(result, seq.keypoint_format.names)
     summary["stages"] = reports
     summary["timings_s"] = timings
     summary["total_s"] = time.time() - t_start
@@ -462,15 +508,15 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
                  "mvg_scale": str(mv.info.get("scale"))}
         from smartmocap.fitting.init import mvg_agrees_with_views
 
-        agrees, worst = mvg_agrees_with_views(views, mv.R_w2c, moving) if mv.ok.all() else (False, float("nan"))
-        extra["mvg_views_disagreement_deg"] = worst
+        agrees, angle = mvg_agrees_with_views(views, mv.R_w2c, moving) if mv.ok.all() else (False, float("nan"))
+        extra["mvg_views_disagreement_deg"] = angle
         if mv.ok.all() and (agrees or cfg.init.method == "mvg"):
             init = init_from_mvg(views, mv.R_w2c, mv.t_w2c, moving, body_model, pose_prior, data.fps)
             method = "mvg"
         else:  # geometry could not place every camera, or contradicts the views: the regressor places all
             init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
             method = ("regressor (mvg could not place every camera)" if not mv.ok.all()
-                      else f"regressor (mvg disagrees with the views by {worst:.0f} deg)")
+                      else f"regressor (mvg disagrees with the views by {angle:.0f} deg)")
     else:
         init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
         method = "regressor"

@@ -384,12 +384,14 @@ geometry and from the views' body orientations for the geometry to be trusted.""
 def mvg_agrees_with_views(views: list[ViewEstimate], R_w2c: np.ndarray, moving: np.ndarray) -> tuple[bool, float]:
     """Whether multi-view geometry's static cameras agree with what the views say of their
     relative rotations (``R_c R_ref^T`` against the mean of ``R_bc_c R_bc_ref^T`` over shared
-    frames), and the worst angle (deg). A two-view reconstruction can reproject well and still be
-    a wrong, distorted one; the views' body orientations (~10 deg accurate) expose that."""
+    frames), and the median angle (deg) over the static cameras other than the reference. A
+    two-view reconstruction can reproject well and still be a wrong, distorted one; the views'
+    body orientations (~10 deg accurate) expose that. The median, not the worst camera: with many
+    cameras one view's regressed orientation can be 25-30 deg off while the geometry is exact."""
     static = np.flatnonzero(~np.asarray(moving, dtype=bool))
     conf = np.stack([np.nan_to_num(v.conf) for v in views])
     ref = int(static[np.argmax(conf[static].sum(1))])
-    worst = 0.0
+    angles = []
     for c in static:
         if c == ref:
             continue
@@ -400,5 +402,6 @@ def mvg_agrees_with_views(views: list[ViewEstimate], R_w2c: np.ndarray, moving: 
                                        views[ref].global_orient_c[both].astype(np.float64)), conf[c, both] * conf[ref, both])
         rel_m = R_w2c[c, 0] @ R_w2c[ref, 0].T
         cos = np.clip((np.trace(rel_v.T @ rel_m) - 1) / 2, -1.0, 1.0)
-        worst = max(worst, float(np.degrees(np.arccos(cos))))
-    return worst <= MVG_AGREEMENT_DEG, worst
+        angles.append(float(np.degrees(np.arccos(cos))))
+    median = float(np.median(angles)) if angles else 0.0
+    return median <= MVG_AGREEMENT_DEG, median

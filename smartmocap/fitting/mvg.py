@@ -8,9 +8,14 @@ classical structure from motion on it, with known intrinsics:
    ``cv2.undistortPoints`` with the OpenCV ``(k1, k2, p1, p2, k3)`` model, iterated to convergence).
 2. **Initial pair.** For the *reference* camera (the static camera with the largest summed
    confidence of its confident detections) and each other static camera: essential matrix with
-   RANSAC (``cv2.findEssentialMat`` on normalized coordinates) and ``cv2.recoverPose``. The
-   partner with the best ``inliers x min(1, parallax / 4 deg)`` score starts the reconstruction
-   (only if the reference pairs with nobody are all static pairs tried).
+   RANSAC and MAGSAC++ (``cv2.findEssentialMat`` on normalized coordinates; the candidate with the
+   most cheirality-consistent Sampson inliers) and ``cv2.recoverPose``. The
+   partners with the best ``inliers x min(1, parallax / 4 deg)`` scores are candidates (only if
+   the reference pairs with nobody are all static pairs tried). The ``init_pairs`` best candidates
+   are each grown through steps 3-4; the solution that places the most static cameras with the
+   lowest median reprojection residual is kept (``info["initial_pairs_tried"]``). A wrong essential
+   matrix can explain most of its own pair's points and still be the top candidate; it shows in
+   the residuals of the other cameras.
 3. **Grow.** Triangulate (weighted multi-view DLT, a few robust Gauss-Newton steps per point,
    worst-view rejection of outliers); then each further static camera by PnP-RANSAC
    (``cv2.solvePnPRansac`` + ``cv2.solvePnPRefineLM``) on the triangulated points, re-triangulating
@@ -235,16 +240,37 @@ def _pnp(obj: np.ndarray, img: np.ndarray, thr: float, rng: np.random.Generator,
     return R, t, inliers
 
 
+def _sampson(E: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Sampson distance ``(n,)`` of normalized correspondences ``x1, x2 (n, 2)`` to the epipolar geometry ``E``."""
+    h1 = np.concatenate([x1, np.ones((len(x1), 1))], 1)
+    h2 = np.concatenate([x2, np.ones((len(x2), 1))], 1)
+    Ex1, Etx2 = h1 @ E.T, h2 @ E
+    num = (h2 * Ex1).sum(-1) ** 2
+    den = Ex1[:, 0] ** 2 + Ex1[:, 1] ** 2 + Etx2[:, 0] ** 2 + Etx2[:, 1] ** 2
+    return np.sqrt(num / np.maximum(den, 1e-30))
+
+
 def _essential(x1: np.ndarray, x2: np.ndarray, thr: float, rng: np.random.Generator
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Relative pose of camera 2 w.r.t. camera 1 (``x_2 = R x_1 + t``, ``|t| = 1``) and the inlier mask."""
+    """Relative pose of camera 2 w.r.t. camera 1 (``x_2 = R x_1 + t``, ``|t| = 1``) and the inlier mask.
+
+    Candidates from plain RANSAC and, where OpenCV has it, MAGSAC++ (plain RANSAC was seen to settle
+    on a wrong essential matrix whose inliers then mostly fail the cheirality check, at 88 % true
+    inliers); every candidate is scored the same way, by the correspondences within ``thr`` (Sampson
+    distance) that also lie in front of both cameras, and the best is kept."""
     _seed(rng)
-    E, mask = cv2.findEssentialMat(x1, x2, np.eye(3), method=cv2.RANSAC, prob=0.999, threshold=thr, maxIters=2000)
-    if E is None or mask is None:
-        return None
+    cands = []
+    methods = [cv2.RANSAC] + ([cv2.USAC_MAGSAC] if hasattr(cv2, "USAC_MAGSAC") else [])
+    for method in methods:
+        E, mask = cv2.findEssentialMat(x1, x2, np.eye(3), method=method, prob=0.999, threshold=thr, maxIters=2000)
+        if E is not None:
+            cands += [E[i:i + 3] for i in range(0, E.shape[0] // 3 * 3, 3)]
     best = None
-    for i in range(0, E.shape[0] // 3 * 3, 3):
-        n, R, t, m = cv2.recoverPose(E[i:i + 3], x1, x2, np.eye(3), mask=mask.copy())
+    for E in cands:
+        inl = (_sampson(E, x1, x2) < thr).astype(np.uint8)[:, None]
+        if inl.sum() < 8:
+            continue
+        n, R, t, m = cv2.recoverPose(E, x1, x2, np.eye(3), mask=inl)
         if best is None or n > best[0]:
             best = (n, R, t[:, 0], m[:, 0] > 0)
     if best is None or best[0] < 8:
@@ -490,7 +516,7 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
                      ransac_px: float = 4.0, gate_px: float = 15.0, f_scale_px: float = 2.0,
                      min_pair_points: int = 30, min_frame_points: int = 6, ba_max_points: int = 1500,
                      ba_max_nfev: int = 60, smooth_rot: float = 0.5, smooth_pos: float = 5.0,
-                     track_max_iters: int = 30) -> MvgResult:
+                     track_max_iters: int = 30, init_pairs: int = 3) -> MvgResult:
     """Camera poses (static and per-frame moving) and 3D keypoints from 2D keypoints (module docstring).
 
     ``kp2d (C, T, K, 3)`` pixels + confidence (raw, distorted image), ``K (C, 3, 3)``, ``dist (C, 5) | None``,
@@ -498,7 +524,10 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
     every random choice (default ``default_rng(0)``). ``keypoint_format`` (a format or its name) enables
     ``scale="body"``; ``scale`` is ``"body"`` or ``"baseline"`` (default: body when a format is given).
     ``ransac_px``: RANSAC thresholds (pixels); ``gate_px``: largest residual of a view kept in a
-    triangulation; ``f_scale_px``: soft-L1 scale of the bundle adjustment.
+    triangulation; ``f_scale_px``: soft-L1 scale of the bundle adjustment. ``init_pairs``: how many of the
+    best-scoring initial camera pairs are each grown into a full static solution; the one that places
+    the most cameras with the lowest median reprojection residual is kept (a wrong essential matrix
+    can score well on its own pair and still leave every other camera with a poor fit).
 
     Raises ValueError for fewer than two static cameras, bad shapes, or when no static pair has
     ``min_pair_points`` shared confident detections with a consistent essential matrix.
@@ -562,27 +591,23 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
             return None
         return good.sum() * min(1.0, rec["parallax_deg"] / 4.0), R, tt
 
-    cands = [(ref, j) for j in static if j != ref]
-    best = None
-    for i, j in cands:
+    scored = []
+    for i, j in [(ref, j) for j in static if j != ref]:
         r = try_pair(i, j)
-        if r is not None and (best is None or r[0] > best[0]):
-            best = (r[0], i, j, r[1], r[2])
-    if best is None:
+        if r is not None:
+            scored.append((r[0], i, j, r[1], r[2]))
+    if not scored:
         for a, i in enumerate(static):
             for j in static[a + 1:]:
                 if ref in (i, j):
                     continue
                 r = try_pair(i, j)
-                if r is not None and (best is None or r[0] > best[0]):
-                    best = (r[0], i, j, r[1], r[2])
-    if best is None:
+                if r is not None:
+                    scored.append((r[0], i, j, r[1], r[2]))
+    if not scored:
         raise ValueError("no pair of static cameras shares enough confident keypoints with a consistent "
                          f"essential matrix (needs >= {min_pair_points} shared detections)")
-    _, anchor, partner, R12, t12 = best
-    info["initial_pair"] = (int(anchor), int(partner))
-    Rs: dict[int, np.ndarray] = {anchor: np.eye(3), partner: R12}
-    ts: dict[int, np.ndarray] = {anchor: np.zeros(3), partner: np.asarray(t12, np.float64)}
+    scored.sort(key=lambda r: -r[0])
 
     def stack(placed: dict, tset: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         Rall = np.full((C, T, 3, 3), np.nan)
@@ -592,45 +617,74 @@ def relative_cameras(kp2d: np.ndarray, K: np.ndarray, dist: np.ndarray | None, m
         have = np.isfinite(tall).all(-1)
         return Rall, tall, have
 
-    def triangulate_static() -> tuple[np.ndarray, np.ndarray]:
+    def triangulate(Rs: dict, ts: dict) -> tuple[np.ndarray, np.ndarray]:
         Rall, tall, have = stack(Rs, ts)
         return _triangulate(xn, conf, valid & have[..., None], Rall, tall, f, gate_px, 2 * f_scale_px)
 
-    # --- grow over the static cameras by PnP -------------------------------------------------
-    X, used = triangulate_static()
-    pending = [c for c in static if c not in Rs]
-    failed: set[int] = set()
-    while pending:
+    def solve_static(anchor: int, partner: int, R12: np.ndarray, t12: np.ndarray) -> dict:
+        """Static cameras grown from one initial pair by PnP, then bundle-adjusted; with their
+        median reprojection residual (pixels, undistorted) as the score."""
+        Rs: dict[int, np.ndarray] = {anchor: np.eye(3), partner: R12}
+        ts: dict[int, np.ndarray] = {anchor: np.zeros(3), partner: np.asarray(t12, np.float64)}
+        pnp: dict = {}
+        X, used = triangulate(Rs, ts)
+        pending = [c for c in static if c not in Rs]
+        failed: set[int] = set()
+        while pending:
+            have_pt = np.isfinite(X).all(-1)
+            counts = {c: int((valid[c] & have_pt).sum()) for c in pending}
+            c = max(pending, key=lambda c: (counts[c], -c))
+            m = valid[c] & have_pt
+            res = _pnp(X[m], xn[c][m], float(thr[c]), rng, 500, max(12, min_frame_points))
+            pnp[int(c)] = {"points": counts[c], "inliers": 0 if res is None else int(res[2].sum())}
+            pending.remove(c)
+            if res is None:
+                failed.add(c)
+                continue
+            Rs[c], ts[c] = res[0], res[1]
+            X, used = triangulate(Rs, ts)
+            pending += sorted(failed)  # more points now: retry earlier failures
+            failed.clear()
+        ba: dict = {}
+        if len(Rs) >= 2:
+            have_pt = np.isfinite(X).all(-1).ravel()
+            pts = np.nonzero(have_pt)[0]
+            if len(pts) > ba_max_points:
+                pts = np.sort(rng.choice(pts, ba_max_points, replace=False))
+            cams = sorted(Rs)
+            U = used.reshape(C, -1)[:, pts]  # (C, n)
+            oc, op = np.nonzero(U)
+            n_id = pts[op]
+            ox = xn.reshape(C, -1, 2)[oc, n_id]
+            ow = conf.reshape(C, -1)[oc, n_id]
+            Rs, ts, _, ba = _bundle_adjust(cams, anchor, partner, Rs, ts, X.reshape(-1, 3)[pts], oc, op, ox, ow,
+                                           f, f_scale_px, ba_max_nfev)
+            X, used = triangulate(Rs, ts)
+        # score: median residual over every static observation (unplaced cameras count as gated out)
+        errs = []
         have_pt = np.isfinite(X).all(-1)
-        counts = {c: int((valid[c] & have_pt).sum()) for c in pending}
-        c = max(pending, key=lambda c: (counts[c], -c))
-        m = valid[c] & have_pt
-        res = _pnp(X[m], xn[c][m], float(thr[c]), rng, 500, max(12, min_frame_points))
-        info["pnp"][int(c)] = {"points": counts[c], "inliers": 0 if res is None else int(res[2].sum())}
-        pending.remove(c)
-        if res is None:
-            failed.add(c)
-            continue
-        Rs[c], ts[c] = res[0], res[1]
-        X, used = triangulate_static()
-        pending += sorted(failed)  # more points now: retry earlier failures
-        failed.clear()
+        for c in static:
+            m = valid[c] & have_pt
+            if c not in Rs:
+                errs.append(np.full(int(m.sum()), gate_px))
+                continue
+            Y = X[m] @ Rs[c].T + ts[c]
+            u = Y[:, :2] / np.maximum(Y[:, 2:], 1e-9)
+            errs.append(np.linalg.norm(u - xn[c][m], axis=-1) * f[c])
+        e = np.concatenate(errs) if errs else np.zeros(0)
+        score = float(np.median(e)) if len(e) else float("inf")
+        return {"anchor": anchor, "partner": partner, "Rs": Rs, "ts": ts, "X": X, "used": used, "pnp": pnp,
+                "ba": ba, "median_px": score, "placed": len(Rs)}
 
-    # --- bundle adjustment over the static cameras -------------------------------------------
-    if len(Rs) >= 2:
-        have_pt = np.isfinite(X).all(-1).ravel()
-        pts = np.nonzero(have_pt)[0]
-        if len(pts) > ba_max_points:
-            pts = np.sort(rng.choice(pts, ba_max_points, replace=False))
-        cams = sorted(Rs)
-        U = used.reshape(C, -1)[:, pts]  # (C, n)
-        oc, op = np.nonzero(U)
-        n_id = pts[op]
-        ox = xn.reshape(C, -1, 2)[oc, n_id]
-        ow = conf.reshape(C, -1)[oc, n_id]
-        Rs, ts, _, info["ba"] = _bundle_adjust(cams, anchor, partner, Rs, ts, X.reshape(-1, 3)[pts], oc, op, ox, ow,
-                                               f, f_scale_px, ba_max_nfev)
-        X, used = triangulate_static()
+    trials = []
+    for _, i, j, R12, t12 in scored[:max(1, init_pairs)]:
+        trials.append(solve_static(i, j, R12, t12))
+    info["initial_pairs_tried"] = [{"pair": (int(r["anchor"]), int(r["partner"])), "placed": r["placed"],
+                                    "median_px": r["median_px"]} for r in trials]
+    best = min(trials, key=lambda r: (-r["placed"], r["median_px"]))
+    anchor, partner, Rs, ts, X, used = (best[k] for k in ("anchor", "partner", "Rs", "ts", "X", "used"))
+    info["initial_pair"] = (int(anchor), int(partner))
+    info["pnp"], info["ba"] = best["pnp"], best["ba"]
 
     # --- moving cameras: per-frame PnP ----------------------------------------------------------
     Rall, tall, _ = stack(Rs, ts)

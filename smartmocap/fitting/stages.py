@@ -62,15 +62,22 @@ def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig)
 
 
 def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, stage: str = "",
-              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False) -> PhaseReport:
+              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False,
+              hold_static: str = "none") -> PhaseReport:
     """Run one phase in place on ``problem`` (module docstring). ``refine_focal``: the focal
-    lengths are free wherever the cameras are."""
+    lengths are free wherever the cameras are. ``hold_static``: ``rotations`` or ``poses`` of
+    the static cameras stay fixed in this phase (``none``: free with the cameras)."""
     free = set(phase.free)
     if refine_focal and "cameras" in free:
         free.add("focal")
     if fixed_cameras:
         free -= {"cameras", "focal"}
     params = _set_trainable(problem, free)
+    held = {"none": [], "rotations": [problem.rig.rot6d_static],
+            "poses": [problem.rig.rot6d_static, problem.rig.center_static]}[hold_static]
+    for p in held:
+        p.requires_grad_(False)
+    params = [p for p in params if all(p is not h for h in held)]
     t0 = time.time()
     with torch.no_grad():
         e0, _ = _evaluate(problem, data, ctx, phase)
@@ -87,7 +94,7 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
             if p.grad is not None:
                 p.grad[:, 0] = 0.0
 
-    cam_params = [p for g in ("cameras", "focal") if g in free for p in groups[g]]
+    cam_params = [p for g in ("cameras", "focal") if g in free for p in groups[g] if any(p is q for q in params)]
     body_params = [p for g in ("root", "pose", "betas") if g in free for p in groups[g]]
     scale = 1.0
 
@@ -169,6 +176,8 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
 
 
 def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,
-              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False) -> list[PhaseReport]:
+              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False,
+              hold_static: str = "none") -> list[PhaseReport]:
     """Every phase of ``stage_cfg`` in order; returns their reports."""
-    return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress, refine_focal) for ph in stage_cfg.phases]
+    return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress, refine_focal, hold_static)
+            for ph in stage_cfg.phases]

@@ -214,3 +214,25 @@ def project_to_so3(M: Tensor) -> Tensor:
     D = torch.ones(d.shape + (3,), dtype=torch.float64, device=M.device)
     D[..., 2] = d
     return ((U * D[..., None, :]) @ Vh).to(M.dtype)
+
+
+def slerp_matrices(R: Tensor, t: Tensor) -> Tensor:
+    """Rotations ``R (T, ..., 3, 3)`` sampled at fractional indices ``t (n,)`` of their first axis
+    -> ``(n, ..., 3, 3)``: spherical linear interpolation between the two neighbouring samples
+    (shortest arc; ``t`` clamped to ``[0, T - 1]``)."""
+    T = R.shape[0]
+    t = t.to(R.dtype).clamp(0, T - 1)
+    i0 = t.floor().long().clamp(max=T - 1)
+    i1 = (i0 + 1).clamp(max=T - 1)
+    a = (t - i0.to(t.dtype)).reshape((-1,) + (1,) * (R.dim() - 2))  # (n, 1.., 1) for the quaternions
+    q0, q1 = matrix_to_quaternion(R[i0]), matrix_to_quaternion(R[i1])
+    dot = (q0 * q1).sum(-1, keepdim=True)
+    q1 = torch.where(dot < 0, -q1, q1)
+    dot = dot.abs().clamp(max=1.0)
+    omega = torch.acos(dot)
+    so = torch.sin(omega)
+    near = so < 1e-6
+    w0 = torch.where(near, 1 - a, torch.sin((1 - a) * omega) / torch.where(near, torch.ones_like(so), so))
+    w1 = torch.where(near, a, torch.sin(a * omega) / torch.where(near, torch.ones_like(so), so))
+    q = w0 * q0 + w1 * q1
+    return quaternion_to_matrix(q / q.norm(dim=-1, keepdim=True))
