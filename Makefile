@@ -25,8 +25,7 @@ test: lint
 	$(PY) -m pytest
 
 demo: $(STAMP)
-	$(VENV)/bin/smartmocap synth --rig phones --out demo_out/scene --overwrite
-	$(VENV)/bin/smartmocap inspect demo_out/scene
+	$(VENV)/bin/smartmocap demo --out demo_output --overwrite
 
 clean:
-	rm -rf $(VENV) demo_out .pytest_cache
+	rm -rf $(VENV) demo_out demo_output .pytest_cache

@@ -219,6 +219,11 @@ def test_sixty_fps_keypoints_are_fitted_with_the_prior_at_thirty(tmp_path):
     assert j30[0, :, 0, 0].tolist() == [0.0, 2.0, 4.0, 6.0, 8.0] and R30.shape == (1, 5, 1, 3, 3)
     j25, _ = resample_to_prior_rate(j, R, 25 / 30)  # 25 -> 30 fps: interpolated
     assert torch.allclose(j25[0, :4, 0, 0], torch.tensor([0.0, 5 / 6, 10 / 6, 15 / 6]))
+    from smartmocap.fitting.fit import prior_rows
+
+    assert prior_rows(60, 1.0) is None  # 30 fps input: the rows are the input frames
+    assert torch.allclose(prior_rows(6, 25 / 30), torch.arange(7, dtype=torch.float64) * 25 / 30)  # 0.2 s: 7 rows at 30 fps
+    assert prior_rows(7, 2.0).tolist() == [0.0, 2.0, 4.0, 6.0]
     scene = tmp_path / "scene"
     make_scene(SynthConfig(out=str(scene), rig="static-ring", num_cameras=3, frames=60, fps=60.0, seed=6))
     out = tmp_path / "fit"
@@ -232,7 +237,7 @@ def test_sixty_fps_keypoints_are_fitted_with_the_prior_at_thirty(tmp_path):
     assert e["w_mpjpe_cm"] < 10.0, e
     res = load_result(out / "result.npz")  # output_rows=prior: the 30 fps grid, every other input frame
     assert res["fps"] == 30.0 and len(res["frame_ids"]) == 30 and summary["output_rows"]["rows"] == 30
-    assert np.array_equal(res["input_frame"], full["frame_ids"][::2].astype(np.float64))
+    assert np.array_equal(res["input_frame"], full["frame_ids"][::2].astype(np.float32))
     assert np.allclose(res["joints"], full["joints"][::2], atol=1e-5)
     assert np.allclose(res["R_w2c"], full["R_w2c"][:, ::2], atol=1e-5)
     assert np.array_equal(res["kp2d_obs"], full["kp2d_obs"][:, ::2], equal_nan=True)
@@ -252,3 +257,33 @@ def test_shipped_fit_configs_load_and_name_their_phases():
     with pytest.raises(InputError, match="unknown variable group"):
         default.chunks.phases[0].free = ["cameras", "elbows"]
         default.validate()
+
+
+def test_mvg_hold_keeps_static_cameras_through_a_phase():
+    from smartmocap.fitting.config import PhaseConfig
+    from smartmocap.fitting.stages import run_phase
+
+    class Toy(torch.nn.Module):  # a stand-in problem: energy = squared distance of every camera parameter to 1
+        def __init__(self):
+            super().__init__()
+            self.rig = torch.nn.Module()
+            for name, shape in (("rot6d_static", (1, 2, 6)), ("center_static", (1, 2, 3)), ("rot6d_moving", (1, 1, 4, 6)),
+                                ("center_moving", (1, 1, 4, 3))):
+                setattr(self.rig, name, torch.nn.Parameter(torch.zeros(shape)))
+
+        def groups(self):
+            r = self.rig
+            return {"cameras": [r.rot6d_static, r.rot6d_moving, r.center_static, r.center_moving], "focal": [],
+                    "root": [], "pose": [], "betas": []}
+
+        def energy(self, data, ctx, weights):
+            e = sum(((p - 1) ** 2).sum() for p in self.groups()["cameras"])
+            return e[None], {"toy": e[None]}
+
+    for hold, frozen in (("none", ()), ("rotations", ("rot6d_static",)), ("poses", ("rot6d_static", "center_static"))):
+        toy = Toy()
+        ph = PhaseConfig(name="a", free=["cameras"], iters=20, lr_cameras=0.05)
+        run_phase(toy, None, None, ph, hold_static=hold)
+        for name in ("rot6d_static", "center_static", "rot6d_moving", "center_moving"):
+            moved = bool(getattr(toy.rig, name).abs().max() > 0)
+            assert moved == (name not in frozen), (hold, name)

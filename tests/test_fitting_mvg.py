@@ -299,3 +299,47 @@ def test_moving_camera_seen_in_one_frame_and_smoothing_off(scenes):
     assert "track" not in res.info["moving"][c]
     rot, _ = _moving_errors(sc, res, c)
     assert np.median(rot) < 5.0
+
+
+def test_sampson_distance_zero_on_the_epipolar_geometry_and_known_off_it():
+    R = Rotation.from_rotvec([0.0, 0.3, 0.0]).as_matrix()
+    t = np.array([1.0, 0.0, 0.0])
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    X = np.random.default_rng(0).uniform([-1, -1, 4], [1, 1, 6], (20, 3))
+    x1 = X[:, :2] / X[:, 2:]
+    Y = X @ R.T + t
+    x2 = Y[:, :2] / Y[:, 2:]
+    assert np.allclose(mvg._sampson(E, x1, x2), 0.0, atol=1e-12)
+    # t along x: epipolar lines in image 2 are horizontal for points at infinity ... a vertical shift
+    # of one point moves it off its line by about that shift (first-order Sampson distance)
+    x2b = x2.copy()
+    x2b[0, 1] += 1e-3
+    d = mvg._sampson(E, x1, x2b)
+    assert 0.3e-3 < d[0] < 1e-3 and np.allclose(d[1:], 0.0, atol=1e-12)
+
+
+def test_essential_recovers_the_pose_with_outliers():
+    rng = np.random.default_rng(1)
+    R = Rotation.from_rotvec([0.1, -1.2, 0.05]).as_matrix()
+    t = np.array([0.8, 0.1, 0.6])
+    t /= np.linalg.norm(t)
+    X = rng.uniform([-1, -1, 4], [1, 1, 7], (400, 3))
+    x1 = X[:, :2] / X[:, 2:]
+    Y = X @ R.T + t
+    x2 = Y[:, :2] / Y[:, 2:] + rng.normal(0, 1e-3, (400, 2))
+    out = rng.random(400) < 0.3
+    x2[out] = rng.uniform(-0.3, 0.3, (int(out.sum()), 2))
+    Re, te, inl = mvg._essential(x1, x2, 3e-3, np.random.default_rng(0))
+    assert _rot_deg(Re, R) < 1.0 and float(te @ t) > 0.99
+    assert inl[~out].mean() > 0.9 and inl[out].mean() < 0.2
+
+
+def test_several_initial_pairs_are_tried_and_the_best_is_kept(scenes):
+    sc = scenes["rich"]
+    res = sc.run(keypoint_format=sc.seq.keypoint_format, init_pairs=3)
+    tried = res.info["initial_pairs_tried"]
+    assert len(tried) == 3 and res.info["initial_pair"] in [tuple(t["pair"]) for t in tried]
+    best = min(tried, key=lambda r: (-r["placed"], r["median_px"]))
+    assert tuple(best["pair"]) == res.info["initial_pair"]
+    one = sc.run(keypoint_format=sc.seq.keypoint_format, init_pairs=1)
+    assert len(one.info["initial_pairs_tried"]) == 1

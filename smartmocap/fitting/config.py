@@ -75,9 +75,11 @@ class InitConfig:
     """Use PARE outputs from regressor/<camera>/ where present."""
     mvg_hold: Literal["none", "rotations", "poses"] = "none"
     """When the static cameras come from multi-view geometry (``method`` mvg, or auto where it
-    agrees with the views): hold their ``rotations`` or whole ``poses`` fixed through the chunk
-    and stitch stages (a 25-frame chunk sees less than the whole sequence that placed them); the
-    final stage frees them. ``none``: free throughout."""
+    agrees with the views): hold their ``rotations`` or whole ``poses`` fixed in the stages
+    named in ``mvg_hold_stages`` (a 25-frame chunk sees less than the whole sequence that placed
+    them, and the priors pull the joint optimum away from the geometric one). ``none``: free."""
+    mvg_hold_stages: list[str] = field(default_factory=lambda: ["chunks", "stitched", "final"])
+    """The stages (``chunks``, ``stitched``, ``final``) in which ``mvg_hold`` applies."""
 
 
 @dataclass
@@ -169,6 +171,9 @@ class FitConfig:
                     bad(f"{sname} phase {p.name!r}: iters must be >= 0")
                 if p.optimizer not in ("adam", "lbfgs"):
                     bad(f"{sname} phase {p.name!r}: optimizer must be adam or lbfgs, got {p.optimizer!r}")
+        bad_stages = [st for st in self.init.mvg_hold_stages if st not in ("chunks", "stitched", "final")]
+        if bad_stages:
+            bad(f"init.mvg_hold_stages: unknown stage(s) {bad_stages}; known: chunks, stitched, final")
         if self.frames is not None:
             parse_frames(self.frames, source)
 

@@ -10,6 +10,10 @@ robust: gm
 sigma_px: 50.0
 motion_energy: rec_pos
 motion_stride: 5
+# static cameras placed by multi-view geometry stay where it put them (docs/DECISIONS.md): on
+# development scenes (training clips) this halved the static camera error of 7-camera rigs
+init:
+  mvg_hold: poses
 chunks:
   phases:
     - name: a

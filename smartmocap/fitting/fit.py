@@ -23,6 +23,7 @@ rollbacks). The world of the result is the ground frame of the first frame (docs
 from __future__ import annotations
 
 import json
+import math
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -234,14 +235,14 @@ def _sequence_result(state: State, data: FitData, ctx: EnergyContext, rows: torc
     R_r = slerp_matrices(R.transpose(0, 1), rows).transpose(0, 1)  # (C, n, 3, 3)
     c_r = centres[:, i0] * (1 - a) + centres[:, i1] * a
     exact = (a[:, 0] == 0)  # rows on an input frame keep its observations
-    kp2d = torch.where(exact[None, :, None, None], data.kp2d[:, i0], torch.full_like(data.kp2d[:, i0], float("nan")))
+    kp2d = torch.where(exact[None, :, None, None], data.kp2d[:, i0], torch.zeros_like(data.kp2d[:, i0]))  # conf 0: unseen
     conf = torch.where(exact[None, :, None], data.conf[:, i0], torch.zeros_like(data.conf[:, i0]))
     ids = data.frame_ids.to(rows.dtype)
     rows_data = SimpleNamespace(kp2d=kp2d, conf=conf, dist=data.dist, camera_names=data.camera_names, moving=data.moving,
                                 frame_ids=torch.arange(len(rows)), fps=PRIOR_FPS)
     res = make_result(slerp_matrices(go, rows), slerp_matrices(bp, rows), tr[i0] * (1 - a) + tr[i1] * a, s.betas[0],
                       R_r, -(R_r @ c_r[..., None])[..., 0], K, rows_data, ctx)
-    res["input_frame"] = (ids[i0] * (1 - a[:, 0]) + ids[i1] * a[:, 0]).cpu().numpy().astype(np.float64)
+    res["input_frame"] = (ids[i0] * (1 - a[:, 0]) + ids[i1] * a[:, 0]).cpu().numpy().astype(np.float32)
     return res
 
 
@@ -250,7 +251,7 @@ def prior_rows(num_frames: int, frame_step: float) -> torch.Tensor | None:
     None when the input already is at 30 fps (``frame_step == 1``)."""
     if frame_step == 1.0:
         return None
-    n = int((num_frames - 1) // frame_step) + 1
+    n = int(math.floor((num_frames - 1) / frame_step + 1e-9)) + 1  # the last input frame included when on the grid
     return torch.arange(n, dtype=torch.float64) * frame_step
 
 
@@ -390,8 +391,12 @@ def fit(cfg: FitConfig) -> Path:
     state = step(0, "init", do_init)
     summary["init"] = init_info
     # static cameras from multi-view geometry are held through the chunk and stitch stages (init.mvg_hold)
-    hold = cfg.init.mvg_hold if init_info.get("method") == "mvg" else "none"
-    summary["held_static_cameras"] = hold
+    mvg = init_info.get("method") == "mvg"
+
+    def hold(stage: str) -> str:
+        return cfg.init.mvg_hold if mvg and stage in cfg.init.mvg_hold_stages else "none"
+
+    summary["held_static_cameras"] = {st: hold(st) for st in ("chunks", "stitched", "final")}
 
     # 2 chunks, batched
     # chunks span chunk_length frames of the prior's 30 fps: more input frames at 60 fps
@@ -400,7 +405,7 @@ def fit(cfg: FitConfig) -> Path:
     overlap = int(round(cfg.chunk_overlap * fstep))
     starts = ch.chunk_starts(T, L, min(overlap, L - 1)) if T > L else [0]
     state = step(1, "chunks", lambda: _run(_to_chunk_worlds(_split_state(state, starts, L), ctx.body_model), data, ctx,
-                                           cfg.chunks, "chunks", cfg, reports, hold))
+                                           cfg.chunks, "chunks", cfg, reports, hold("chunks")))
     # 3 hierarchical stitching
     k, level = 1, 0
     while len(state.starts) > 1:
@@ -412,11 +417,11 @@ def fit(cfg: FitConfig) -> Path:
             if len(merged) == 1:
                 return merged[0]
             st = _to_chunk_worlds(_pad_states(merged), ctx.body_model)
-            return _run(st, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports, hold)
+            return _run(st, data, ctx, cfg.stitched, f"stitch{level}", cfg, reports, hold("stitched"))
 
         state = step(k, f"stitch{level}", do_stitch)
     # 4 final
-    state = step(k + 1, "final", lambda: _run(state, data, ctx, cfg.final, "final", cfg, reports))
+    state = step(k + 1, "final", lambda: _run(state, data, ctx, cfg.final, "final", cfg, reports, hold("final")))
     result = _sequence_result(state, data, ctx)
     summary["residual_px"] = keypoint_residuals(result, seq.keypoint_format.names)
     if cfg.output_rows == "prior":

@@ -38,6 +38,8 @@ OPTIONAL_KEYS: dict[str, tuple[str, Pattern]] = {
     "kp2d_pred": ("f", ("C", "T", "K", 2)),
     "kp2d_obs": ("f", ("C", "T", "K", 3)),
     "metrics": ("U", ()),
+    "input_frame": ("f", ("T",)),
+    "camera_known": ("b", ("C",)),
 }
 _DTYPES = {"f": np.float32, "i": np.int64, "b": np.bool_, "U": np.str_}
 _NAN_OK = {"keypoints3d", "kp2d_pred"}  # NaN where the body has no counterpart
