@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint demo clean
+.PHONY: install test lint demo bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,21 @@ test: lint
 
 demo: $(STAMP)
 	$(VENV)/bin/smartmocap demo --out demo_output --overwrite
+
+# The benchmarks (not tests; about an hour on 2 CPU cores). They need the imported Bandai-Namco
+# clips (README, "Getting the motion data") in BENCH_DATA, and splice their tables into
+# benchmarks/RESULTS.md between its BEGIN/END markers (benchmarks/update_results.py).
+BENCH_DATA ?= --data data/bandai_processed --data data/bandai2_processed
+BENCH_OUT ?= runs/bench
+
+bench: $(STAMP)
+	mkdir -p $(BENCH_OUT)
+	$(PY) benchmarks/paper_tables.py $(BENCH_DATA) --clips 1 --frames 150 --authors-frames 50 \
+		--workdir $(BENCH_OUT)/paper_tables --json $(BENCH_OUT)/paper_tables.json --md $(BENCH_OUT)/paper_tables.md
+	$(PY) benchmarks/update_results.py --section paper_tables --from $(BENCH_OUT)/paper_tables.md
+	$(PY) benchmarks/fit.py $(BENCH_DATA) --clips 2 --frames 150 \
+		--workdir $(BENCH_OUT)/fit --json $(BENCH_OUT)/fit.json --md $(BENCH_OUT)/fit.md
+	$(PY) benchmarks/update_results.py --section fit --from $(BENCH_OUT)/fit.md
 
 clean:
 	rm -rf $(VENV) demo_out demo_output .pytest_cache

@@ -95,3 +95,21 @@ def test_save_refuses_to_overwrite(tmp_path):
     assert "--" not in e.value.problem  # the library names its argument, not a CLI flag
     save_result(path, _result(seed=1), overwrite=True)
     np.testing.assert_allclose(load_result(path)["betas"], _result(seed=1)["betas"].astype(np.float32))
+
+
+def test_benchmark_results_splice_keeps_the_hand_written_text():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "update_results", Path(__file__).resolve().parent.parent / "benchmarks" / "update_results.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = "# R\n\nintro\n<!-- BEGIN t -->\nold table\n<!-- END t -->\nreading\n"
+    out = mod.splice(text, "t", "new table\n")
+    assert out == "# R\n\nintro\n<!-- BEGIN t -->\nnew table\n<!-- END t -->\nreading\n"
+    assert mod.splice(out, "t", "new table") == out  # idempotent
+    added = mod.splice("# R\n", "u", "x")
+    assert added == "# R\n\n<!-- BEGIN u -->\nx\n<!-- END u -->\n"
+    with pytest.raises(ValueError, match="no matching"):
+        mod.splice("<!-- BEGIN t -->\nno end", "t", "x")

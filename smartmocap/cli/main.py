@@ -29,6 +29,9 @@ COMMANDS: list[tuple[str, str]] = [
     ("regress", "smartmocap.cli.regress_cmd"),
     ("fit", "smartmocap.cli.fit_cmd"),
     ("evaluate", "smartmocap.cli.evaluate_cmd"),
+    ("render", "smartmocap.cli.render_cmd"),
+    ("view", "smartmocap.cli.view_cmd"),
+    ("export", "smartmocap.cli.export_cmd"),
 ]
 
 

@@ -1,0 +1,92 @@
+"""Exports of a result for animation tools and other research code (docs/EXPORT.md).
+
+One module per format: :mod:`.bvh` (SMPL skeleton animation), :mod:`.amass` (AMASS-layout
+``.npz``), :mod:`.mesh` (per-frame ``.obj`` / ``.ply``), :mod:`.glb` (animated skinned body and
+cameras as glTF 2.0 binary), :mod:`.cameras_json` (intrinsics and per-frame extrinsics).
+:func:`export` runs one of them as ``smartmocap export`` does: it reads and checks everything
+(the result, the frame selection, the outputs in the way, the body model) before writing, and
+writes the resolved settings beside the outputs (:func:`config_path`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from smartmocap.export.common import FORMAT_NAMES, ExportConfig, ExportSource, load_source, refuse_existing
+
+__all__ = ["DEFAULT_NAMES", "FORMAT_NAMES", "ExportConfig", "ExportSummary", "config_path", "default_out", "export"]
+
+DEFAULT_NAMES = {"bvh": "{stem}.bvh", "amass": "{stem}_amass.npz", "obj": "{stem}_obj", "ply": "{stem}_ply",
+                 "glb": "{stem}.glb", "cameras-json": "{stem}_cameras.json"}
+"""Output name per format under ``<result folder>/export/`` (``stem``: the result file's, e.g. ``result``)."""
+
+FOLDER_FORMATS = ("obj", "ply")
+
+
+@dataclass
+class ExportSummary:
+    """What :func:`export` wrote."""
+
+    out: Path
+    """The output file (or folder for obj / ply)."""
+    files: list[Path]
+    """Every file written, the config file last."""
+    num_frames: int
+    """Frames exported."""
+    fps: float
+    """Frame rate of the exported frames."""
+    source: ExportSource
+    """The result that was exported."""
+
+
+def default_out(result_path: Path, fmt: str) -> Path:
+    return result_path.parent / "export" / DEFAULT_NAMES[fmt].format(stem=result_path.stem)
+
+
+def config_path(out: Path, fmt: str) -> Path:
+    """Where the resolved settings go: ``<folder>/export_config.yaml`` inside a mesh folder,
+    ``<out>.export.yaml`` beside an output file."""
+    return out / "export_config.yaml" if fmt in FOLDER_FORMATS else out.with_name(out.name + ".export.yaml")
+
+
+def _module(fmt: str):
+    from smartmocap.export import amass, bvh, cameras_json, glb, mesh
+
+    return {"bvh": bvh, "amass": amass, "obj": mesh, "ply": mesh, "glb": glb, "cameras-json": cameras_json}[fmt]
+
+
+def export(cfg: ExportConfig, log: Callable[[str], None] | None = None) -> ExportSummary:
+    """Export ``cfg.result`` as ``cfg.to`` (module docstring). Raises :class:`InputError` naming the
+    file at fault before anything is written. ``log`` receives warnings and notes."""
+    from smartmocap import __version__, config
+    from smartmocap.export import mesh
+
+    cfg.validate()
+    src = load_source(cfg)
+    out = Path(cfg.out) if cfg.out else default_out(src.path, cfg.to)
+    mod = _module(cfg.to)
+    cfg_file = config_path(out, cfg.to)
+    if cfg.to in FOLDER_FORMATS:
+        mesh.check_out(out, src, cfg.to, cfg.overwrite)
+        refuse_existing([cfg_file], cfg.overwrite)
+    else:
+        if out.is_dir():
+            from smartmocap.errors import InputError
+
+            raise InputError(out, f"is a folder; --to {cfg.to} writes a file (give --out a file name)")
+        refuse_existing([*mod.outputs(out), cfg_file], cfg.overwrite)
+    if cfg.to != "cameras-json":
+        from smartmocap.export.common import check_body_model
+
+        check_body_model(src, log)  # InputError naming a bad model file; warns on a mismatch
+    if cfg.to in ("cameras-json", "glb"):
+        from smartmocap.export.common import camera_info
+
+        camera_info(src)  # a bad cameras.yaml fails here, before writing
+    files = mod.write(src, out, cfg, log)
+    config.dump(cfg, cfg_file, extra={"_command": "export", "_result": str(src.path), "_body_model": src.body_model_spec,
+                                      "_sequence": None if src.sequence is None else str(src.sequence),
+                                      "_frames": src.num_frames, "_fps": src.fps, "_smartmocap_version": __version__})
+    return ExportSummary(out, [*files, cfg_file], src.num_frames, src.fps, src)
