@@ -9,8 +9,9 @@ priors. :func:`run_demo` runs five small steps, each its own function:
    folder: result.npz, stages/, summary.json, config.yaml);
 3. :func:`evaluate_scene`: the paper's metrics against the truth and the reprojection residuals
    (``eval/metrics.py``), into ``<out>/metrics.md`` and ``<out>/metrics.json``;
-4. :func:`render_pictures`: per camera a few frames with the fitted mesh and the keypoints, and a
-   plot of the root trajectories and camera centres (``viz/demo_pictures.py``), into
+4. :func:`render_pictures`: per camera a few frames with the fitted mesh and the keypoints
+   (``viz/demo_pictures.py`` on ``viz/overlay.py``), the 3D scene with the truth at one frame
+   (``viz/scene3d.py``) and a plot of the root trajectories and camera centres, into
    ``<out>/pictures/``;
 5. :func:`write_report`: ``<out>/report.md`` and ``<out>/report.html`` (images embedded) with the
    metric table, the timings, the command and the machine.
@@ -328,9 +329,25 @@ def _scene_image(scene: Path):
     return load
 
 
+def scene_picture(path: Path, est: dict, matched: dict, sizes, body_model, canonical: tuple, row: int) -> Path:
+    """``path``: the 3D scene at ``row`` from a fixed viewpoint (``viz/scene3d.py``): the fitted body,
+    cameras and trajectories in colour, the truth in green-grey, each in its ground frame of ``canonical``
+    (the estimate's and the truth's ``eval.metrics.Canonical``)."""
+    import cv2
+
+    from smartmocap.viz.scene3d import SceneConfig, draw_scene, setup_scene
+
+    ce, cg = canonical
+    setup = setup_scene(est, [row], sizes, SceneConfig(result="", view="fixed", size=(1280, 720)), body_model,
+                        truth=matched, align=(ce.R, ce.t), truth_align=(cg.R, cg.t))
+    img = draw_scene(setup, 0)
+    cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    return path
+
+
 def render_pictures(out: Path, body_model, cfg: DemoConfig) -> dict[str, Any]:
-    """Step 4: ``pictures/<camera>_<frame>.png`` and ``pictures/trajectories.png`` ->
-    ``{"cameras": {camera: [paths relative to out]}, "plot": path | None, "frames": [frame ids]}``."""
+    """Step 4: ``pictures/<camera>_<frame>.png``, ``pictures/scene.png`` and ``pictures/trajectories.png`` ->
+    ``{"cameras": {camera: [paths relative to out]}, "scene": path, "plot": path | None, "frames": [frame ids]}``."""
     import numpy as np
 
     from smartmocap.eval import metrics as M
@@ -348,7 +365,7 @@ def render_pictures(out: Path, body_model, cfg: DemoConfig) -> dict[str, Any]:
     T = len(est["frame_ids"])
     frames = picture_frames(T, cfg.pictures_per_camera, cfg.skip)
     pics_dir = out / "pictures"
-    with _bar("4/4 render", len(names) * len(frames) + 1, cfg.progress, unit="img") as bar:
+    with _bar("4/4 render", len(names) * len(frames) + 2, cfg.progress, unit="img") as bar:
         written = write_camera_pictures(est, body_model, fmt, sizes, pics_dir, frames,
                                         images=_scene_image(out / "scene") if cfg.images else None,
                                         max_side=cfg.picture_size, tick=lambda: bar.update(1))
@@ -360,7 +377,11 @@ def render_pictures(out: Path, body_model, cfg: DemoConfig) -> dict[str, Any]:
                                cg.centers[:, sl], [bool(m) for m in matched["moving"]], names,
                                title=f"fit (dashed) vs truth, ground frame of frame {int(est['frame_ids'][cfg.skip])}")
         bar.update(1)
+        row = frames[len(frames) // 2] if frames else min(cfg.skip, T - 1)
+        scene = scene_picture(pics_dir / "scene.png", est, matched, sizes, body_model, (ce, cg), row)
+        bar.update(1)
     return {"cameras": {n: [str(p.relative_to(out)) for p in ps] for n, ps in written.items()},
+            "scene": str(scene.relative_to(out)), "scene_frame": int(est["frame_ids"][row]),
             "plot": None if plot is None else str(plot.relative_to(out)),
             "frames": [int(est["frame_ids"][t]) for t in frames]}
 
@@ -458,6 +479,12 @@ def build_report(plan: Plan, scene, summary: dict, ev: dict, pictures: dict, tim
     for name, paths in pictures["cameras"].items():
         L += [f"**{name}** ({'moving' if moving.get(name) else 'static'})", "",
               " ".join(f"![{name}, frame {Path(p).stem.rsplit('_', 1)[-1].lstrip('0') or '0'}]({p})" for p in paths), ""]
+    if pictures.get("scene"):
+        L += [f"The 3D scene at frame {pictures['scene_frame']}: the fitted body, cameras (frusta coloured by camera) "
+              "and trajectories (root and moving cameras, time from dark to light) in colour, the truth in green-grey, "
+              f"each in the ground frame of its own first evaluated frame (`smartmocap render scene {plan.out}/fit --gt "
+              f"{plan.out}/scene` draws the whole clip as a video, and `smartmocap render overlay {plan.out}/fit` the "
+              "overlays of every frame):", "", f"![3D scene]({pictures['scene']})", ""]
     if pictures["plot"]:
         L += ["Root trajectory and camera centres, fit against truth:", "", f"![trajectories]({pictures['plot']})", ""]
     else:

@@ -67,7 +67,7 @@ def test_report_md_holds_the_metric_table_with_finite_numbers(demo):
 def test_report_html_embeds_every_picture(demo):
     text = (demo / "report.html").read_text()
     pictures = sorted((demo / "pictures").glob("*.png"))
-    assert len(pictures) == 4 * 2 + 1  # two frames of four cameras, and the trajectory plot
+    assert len(pictures) == 4 * 2 + 2  # two frames of four cameras, the 3D scene and the trajectory plot
     assert text.count('src="data:image/png;base64,') == len(pictures)
     assert "<table>" in text and "MCPE (cm)" in text and "</html>" in text
     assert "![" not in text and "pictures/" not in text.split("<h2>Files</h2>")[0]  # embedded, not linked
@@ -91,6 +91,20 @@ def test_pictures_show_the_mesh_where_the_truth_keypoints_are(demo):
         assert drawn > 0.2 and orange > 0.1, (path, drawn, orange)
         corner = img[-5:, :5].reshape(-1, 3)
         assert (np.abs(corner - np.asarray(CANVAS_RGB)).sum(-1) < 3).all()  # the neutral canvas elsewhere
+
+
+def test_scene_picture_shows_the_fit_and_the_truth(demo):
+    from smartmocap.viz.demo_pictures import MESH_RGB
+    from smartmocap.viz.scene3d import CAMERA_PALETTE, TRUTH_LINE_RGB
+
+    img = cv2.cvtColor(cv2.imread(str(demo / "pictures" / "scene.png")), cv2.COLOR_BGR2RGB).astype(int)[40:-40]
+    near = lambda rgb: (np.abs(img - np.asarray(rgb)).sum(-1) < 40).sum()  # noqa: E731
+    assert img.shape[1] == 1280
+    assert near(TRUTH_LINE_RGB) > 30  # the true frusta
+    assert sum(near(c) > 10 for c in CAMERA_PALETTE[:4]) >= 3  # the fitted ones, coloured by camera
+    assert ((img[..., 0] - img[..., 2]) > 60).sum() > 20  # the fitted (orange) body
+    assert MESH_RGB[0] > MESH_RGB[2]
+    assert "![3D scene](pictures/scene.png)" in (demo / "report.md").read_text()
 
 
 def test_demo_config_is_written_and_loads_back(demo):

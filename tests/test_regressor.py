@@ -415,3 +415,19 @@ def test_distributed_training_on_two_cpu_processes(tmp_path):
     assert (out / "weights.pt").is_file()
     meta = (out / "config.yaml").read_text()
     assert "world_size: 2" in meta
+
+
+def test_regress_sequence_takes_a_format_outside_the_union(tmp_path):
+    """MEDIAPIPE_POSE_33 has points the regressor's 28-point union does not know: the shared ones are used."""
+    from smartmocap.io.sequence import load_sequence
+    from smartmocap.regressor.infer import regress_sequence
+    from smartmocap.synth.scene import SynthConfig, make_scene
+
+    make_scene(SynthConfig(out=str(tmp_path / "s"), rig="phones", frames=20, seed=3, keypoint_format="MEDIAPIPE_POSE_33"))
+    seq = load_sequence(tmp_path / "s")
+    assert seq.keypoint_format.num_keypoints == 33
+    views, _ = regress_sequence(seq)
+    assert len(views) == 4
+    for v in views:
+        seen = v.conf > 0
+        assert seen.mean() > 0.8 and np.isfinite(v.transl_c[seen]).all()

@@ -11,6 +11,19 @@ Each keypoint name of ``smartmocap.io.formats`` is taken from one source:
   (from the nose and ears, so it turns with the head) by 0.7 x the ear-to-ear distance,
 - otherwise NaN (also when the model has no such landmark).
 
+MediaPipe BlazePose (``MEDIAPIPE_POSE_33``) adds points no landmark vertex stands for; they are
+built from the landmarks and joints above, so SMPL and the stand-in get them alike:
+
+- ``*_eye_inner`` / ``*_eye_outer``: the eye landmark moved 0.24 x the eye-to-eye distance
+  towards / away from the other eye (an eye is ~30 mm wide at ~63 mm between the pupils),
+- ``mouth_left`` / ``mouth_right``: from the nose, in the head frame of the nose and ears, by
+  ear-to-ear distance ``e`` x (0.25 down, 0.17 to that side, 0.07 back),
+- ``*_index`` / ``*_pinky`` (the knuckles) and ``*_thumb``: the wrist pushed along the forearm
+  (elbow -> wrist) by 0.35 / 0.25 of its length; the body model's hands never turn, so there is
+  no palm direction to spread them across,
+- ``*_foot_index`` (tip of the second toe): a quarter of the way from the big-toe to the
+  small-toe landmark; ``*_heel``, eyes, ears and nose are the existing landmarks.
+
 The same code serves SMPL (its standard vertex ids) and the stand-in (its own landmarks).
 """
 
@@ -31,11 +44,32 @@ JOINT_COMBINATIONS: dict[str, dict[str, float]] = {
     "mid_hip": {"left_hip": 0.5, "right_hip": 0.5},
     "upper_neck": {"head": 1.0},
 }
+HAND_REACH = {"index": 0.35, "pinky": 0.35, "thumb": 0.25}
+"""MediaPipe hand points beyond the wrist along the forearm, as a fraction of its length."""
+for _side in ("left", "right"):
+    for _pt, _a in HAND_REACH.items():
+        JOINT_COMBINATIONS[f"{_side}_{_pt}"] = {f"{_side}_wrist": 1.0 + _a, f"{_side}_elbow": -_a}
+EYE_CORNER = 0.24
+"""Eye corners from the eye landmark, as a fraction of the eye-to-eye distance."""
+LANDMARK_COMBINATIONS: dict[str, dict[str, float]] = {}
+for _side, _other in (("left", "right"), ("right", "left")):
+    LANDMARK_COMBINATIONS[f"{_side}_eye_inner"] = {f"{_side}_eye": 1.0 - EYE_CORNER, f"{_other}_eye": EYE_CORNER}
+    LANDMARK_COMBINATIONS[f"{_side}_eye_outer"] = {f"{_side}_eye": 1.0 + EYE_CORNER, f"{_other}_eye": -EYE_CORNER}
+    LANDMARK_COMBINATIONS[f"{_side}_foot_index"] = {f"{_side}_big_toe": 0.75, f"{_side}_small_toe": 0.25}
+HEAD_FRAME_POINTS: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "mouth_left": ("nose", (-0.25, 0.17, -0.07)),
+    "mouth_right": ("nose", (-0.25, -0.17, -0.07)),
+}
+"""Points placed in the head frame of the nose and ears: base (``nose`` or ``mid_ears``) and
+(up, towards the body's left, forward) offsets in units of the ear-to-ear distance."""
 VERTEX_KEYPOINTS = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_big_toe",
                     "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
 HEAD_TOP_NAMES = ("head_top", "head")
 HEAD_TOP_SCALE = 0.7
 """Head top above the ears' midpoint, as a fraction of the ear-to-ear distance."""
+for _n in HEAD_TOP_NAMES:
+    HEAD_FRAME_POINTS[_n] = ("mid_ears", (HEAD_TOP_SCALE, 0.0, 0.0))
+_HEAD_LANDMARKS = ("nose", "left_ear", "right_ear")
 
 
 class KeypointRegressor:
@@ -50,17 +84,23 @@ class KeypointRegressor:
         self.format = get_format(format_name) if isinstance(format_name, str) else format_name
         landmarks: dict[str, int] = dict(getattr(body_model, "landmarks", {}) or {})
         names = self.format.names
-        needed = [n for n in VERTEX_KEYPOINTS if n in landmarks and
-                  (n in names or (any(h in names for h in HEAD_TOP_NAMES)
-                                  and n in ("nose", "left_ear", "right_ear")))]
+        has_head = all(n in landmarks for n in _HEAD_LANDMARKS)
+        wanted: set[str] = set()
+        for n in names:
+            if n in VERTEX_KEYPOINTS and n in landmarks:
+                wanted.add(n)
+            elif n in LANDMARK_COMBINATIONS and all(m in landmarks for m in LANDMARK_COMBINATIONS[n]):
+                wanted.update(LANDMARK_COMBINATIONS[n])
+            elif n in HEAD_FRAME_POINTS and has_head:
+                wanted.update(_HEAD_LANDMARKS)
+        needed = [n for n in VERTEX_KEYPOINTS if n in wanted]
         self._point_index = {n: i for i, n in enumerate(needed)}
         self.vertex_ids = np.array([landmarks[n] for n in needed], dtype=np.int64)
         S = NUM_BODY_JOINTS + len(needed)
         M = np.zeros((len(names), S))
         valid = np.zeros(len(names), dtype=bool)
-        self._head_top: list[int] = []
+        self._head_frame: list[tuple[int, str, tuple[float, float, float]]] = []
         self.sources: list[str] = []
-        can_head_top = all(n in self._point_index for n in ("nose", "left_ear", "right_ear"))
         for k, name in enumerate(names):
             if name in JOINT_KEYPOINTS:
                 M[k, JOINT_INDEX[name]] = 1.0
@@ -75,10 +115,17 @@ class KeypointRegressor:
                 M[k, NUM_BODY_JOINTS + self._point_index[name]] = 1.0
                 valid[k] = True
                 self.sources.append(f"vertex {landmarks[name]}")
-            elif name in HEAD_TOP_NAMES and can_head_top:
-                self._head_top.append(k)
+            elif name in LANDMARK_COMBINATIONS and all(m in self._point_index for m in LANDMARK_COMBINATIONS[name]):
+                for m, w in LANDMARK_COMBINATIONS[name].items():
+                    M[k, NUM_BODY_JOINTS + self._point_index[m]] = w
                 valid[k] = True
-                self.sources.append("head top from nose and ears")
+                self.sources.append("vertices " + "+".join(str(landmarks[m]) for m in LANDMARK_COMBINATIONS[name]))
+            elif name in HEAD_FRAME_POINTS and has_head:
+                base, coef = HEAD_FRAME_POINTS[name]
+                self._head_frame.append((k, base, coef))
+                valid[k] = True
+                self.sources.append("head top from nose and ears" if name in HEAD_TOP_NAMES
+                                    else "head frame of nose and ears")
             else:
                 self.sources.append("none")
         self._M = torch.as_tensor(M)
@@ -102,16 +149,21 @@ class KeypointRegressor:
             src = J
         M = self._M.to(dtype=src.dtype, device=src.device)
         kp = torch.einsum("ks,...sc->...kc", M, src)
-        if self._head_top:
+        if self._head_frame:
             pi = self._point_index
             nose = src[..., NUM_BODY_JOINTS + pi["nose"], :]
             le = src[..., NUM_BODY_JOINTS + pi["left_ear"], :]
             re = src[..., NUM_BODY_JOINTS + pi["right_ear"], :]
             mid = 0.5 * (le + re)
-            up = torch.cross(nose - mid, le - re, dim=-1)
+            across = le - re
+            e = across.norm(dim=-1, keepdim=True)
+            up = torch.cross(nose - mid, across, dim=-1)
             up = up / up.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-            top = mid + HEAD_TOP_SCALE * (le - re).norm(dim=-1, keepdim=True) * up
-            idx = torch.as_tensor(self._head_top, device=src.device)
-            kp = kp.index_copy(-2, idx, top[..., None, :].expand(top.shape[:-1] + (len(self._head_top), 3)))
+            lat = across / e.clamp_min(1e-9)
+            fwd = torch.cross(lat, up, dim=-1)
+            bases = {"nose": nose, "mid_ears": mid}
+            idx = torch.as_tensor([k for k, _, _ in self._head_frame], device=src.device)
+            pts = torch.stack([bases[b] + e * (c[0] * up + c[1] * lat + c[2] * fwd) for _, b, c in self._head_frame], -2)
+            kp = kp.index_copy(-2, idx, pts.to(kp.dtype))
         valid = self._valid.to(src.device)[:, None]
         return torch.where(valid, kp, torch.full_like(kp, float("nan")))

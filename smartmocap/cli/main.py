@@ -19,6 +19,7 @@ from smartmocap.errors import InputError
 # (command, module) in the order ``smartmocap --help`` lists them.
 COMMANDS: list[tuple[str, str]] = [
     ("demo", "smartmocap.cli.demo_cmd"),
+    ("detect", "smartmocap.cli.detect_cmd"),
     ("inspect", "smartmocap.cli.inspect_cmd"),
     ("body-model", "smartmocap.cli.body_model_cmd"),
     ("synth", "smartmocap.cli.synth_cmd"),

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from smartmocap.io.formats import KeypointFormat, get_format
+from smartmocap.io.formats import KeypointFormat, get_format, overlap_format
 from smartmocap.regressor.estimates import ViewEstimate, empty_view
-from smartmocap.regressor.layout import to_union, union_index
+from smartmocap.regressor.layout import UNION_NAMES, to_union, union_index
 from smartmocap.regressor.model import BodyRegressor
 from smartmocap.regressor.normalize import normalize_keypoints
 
@@ -107,7 +107,8 @@ def regress_sequence(seq, model: BodyRegressor | None = None, use_pare: bool = T
         K = np.stack([seq.cameras[names[c]].K for c in todo])
         dist = np.stack([seq.cameras[names[c]].dist5 for c in todo])
         fmt = seq.keypoint_format if isinstance(seq.keypoint_format, KeypointFormat) else get_format(seq.keypoint_format)
-        for c, v in zip(todo, regress_keypoints(model, seq.kp2d_obs[todo], fmt, K, dist)):
+        fmt, cols = overlap_format(fmt, UNION_NAMES)  # e.g. MEDIAPIPE_POSE_33: the 21 points the union knows
+        for c, v in zip(todo, regress_keypoints(model, seq.kp2d_obs[todo][..., cols, :], fmt, K, dist)):
             views[c] = v
             info.views[names[c]] = {"source": "regressor"}
     for name, v in zip(names, views):

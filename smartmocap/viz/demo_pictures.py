@@ -1,11 +1,12 @@
 """The demo's pictures: the fitted mesh per camera with its keypoints, and a plot of the trajectories.
 
-Small and self-contained on purpose (``smartmocap demo`` uses it; full overlays and a 3D scene
-viewer are separate work):
+What ``smartmocap demo`` draws (full overlay videos and the 3D scene are ``smartmocap render``,
+``viz/overlay.py`` and ``viz/scene3d.py``; the demo adds one scene picture from the latter):
 
 - :func:`camera_picture`: the fitted mesh, shaded and semi-transparent, over a background (a
   neutral canvas of the image size, or a frame of the sequence), with the detected keypoints
-  (skeleton and dots) and the fit's reprojected keypoints (red crosses) and a caption strip;
+  (skeleton and dots) and the fit's reprojected keypoints (red crosses) and a caption strip
+  (``viz/overlay.py``'s :func:`~smartmocap.viz.overlay.overlay_frame`, z-buffered, at any zoom);
   :func:`with_inset` adds a zoomed detail of the person where it is small in the frame.
 - :func:`picture_frames`: which frames to show.
 - :func:`write_camera_pictures`: those pictures for every camera of a ``result.npz`` dict.
@@ -25,7 +26,6 @@ import cv2
 import numpy as np
 
 from smartmocap.io.formats import KeypointFormat
-from smartmocap.viz.render import draw_keypoints, render_mesh
 
 CANVAS_RGB = (232, 232, 228)
 """The neutral canvas behind the mesh when the sequence has no images."""
@@ -82,19 +82,17 @@ def camera_picture(vertices, faces, K, image_size: tuple[int, int], R_w2c, t_w2c
     Ks[:2] *= scale
     Ks[0, 2] -= ox
     Ks[1, 2] -= oy
-    mesh = render_mesh(vertices, faces, Ks, (w, h), R_w2c, t_w2c, color=MESH_RGB, background=base)
-    img = np.clip((1.0 - alpha) * base.astype(np.float32) + alpha * mesh.astype(np.float32) + 0.5, 0, 255).astype(np.uint8)
-    small = min(w, h) < 600
     to_picture = lambda uv: uv * scale - np.float64([ox, oy])  # noqa: E731
+    det = rep = None
     if detected is not None:
-        kp = np.asarray(detected, np.float64).copy()
-        kp[:, :2] = to_picture(kp[:, :2])
-        img = draw_keypoints(img, kp, fmt, radius=3 if small else 4, thickness=1 if small else 2)
+        det = np.asarray(detected, np.float64).copy()
+        det[:, :2] = to_picture(det[:, :2])
     if reprojected is not None:
-        for u, v in to_picture(np.asarray(reprojected, np.float64)[:, :2]):
-            if np.isfinite(u) and np.isfinite(v) and -w < u < 2 * w and -h < v < 2 * h:
-                cv2.drawMarker(img, (int(round(u)), int(round(v))), REPROJECTED_RGB, cv2.MARKER_CROSS,
-                               7 if small else 11, 1 if small else 2, cv2.LINE_AA)
+        rep = to_picture(np.asarray(reprojected, np.float64)[:, :2])
+    from smartmocap.viz.overlay import overlay_frame  # the z-buffered overlay (imports this module)
+
+    img, _ = overlay_frame(vertices, faces, Ks, R_w2c, t_w2c, (w, h), background=base, detected=det, reprojected=rep,
+                           fmt=fmt, alpha=alpha)
     if caption:
         _caption(img, caption)
     return img

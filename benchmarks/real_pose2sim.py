@@ -1,0 +1,181 @@
+"""A real capture end to end: Pose2Sim's Demo_SinglePerson through `detect` and `fit` (not a test).
+
+Downloads are not possible at run time; get the demo first:
+
+    pip download --no-deps pose2sim==0.10.49 -d /tmp/p2s && cd /tmp/p2s && unzip -q pose2sim-0.10.49-py3-none-any.whl
+    python benchmarks/real_pose2sim.py /tmp/p2s/Pose2Sim/Demo_SinglePerson --work runs/real_pose2sim \
+        [--detector-python ~/.smartmocap-mediapipe/bin/python] [--detect-only]
+
+Steps: (1) detect MediaPipe BlazePose keypoints in the four 60 fps videos with the Qualisys
+calibration's intrinsics only (`Calib.qca.txt`); (2) triangulate every keypoint through the
+calibrated cameras (undistorted DLT over the views with confidence >= --min-conf) and report the
+reprojection residuals; (3) fit with `default_fit_config` (cameras unknown); (4) compare: a
+similarity (scale, rotation, translation) aligns the fit's world to the calibration's, taken
+from the fitted vs triangulated body points; after it, MCPE (camera centres, cm), MCOE (camera
+rotations, rad) and the joints' distance to the triangulation (cm); the alignment's scale is
+the fit's metric scale error. The camera-centres-only alignment is reported too. Targets
+(issue 12): MCOE < 0.1 rad, MCPE < 30 cm, joints within 8 cm. Writes <work>/report.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+JOINT_POINTS = ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+                "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
+
+
+def triangulate(kp2d: np.ndarray, cams: list, min_conf: float) -> tuple[np.ndarray, np.ndarray]:
+    """``kp2d (C, T, K, 3)`` and calibrated cameras -> ``(points (T, K, 3) NaN where < 2 views, residual px (C, T, K))``."""
+    C, T, K, _ = kp2d.shape
+    P, und = [], []
+    for c, cam in enumerate(cams):
+        P.append(np.hstack([cam.R_w2c, cam.t_w2c[:, None]]))
+        xy = cv2.undistortPoints(kp2d[c, ..., :2].reshape(-1, 1, 2).astype(np.float64), np.asarray(cam.K),
+                                 np.asarray(cam.dist)).reshape(T, K, 2)
+        und.append(xy)
+    X = np.full((T, K, 3), np.nan)
+    for t in range(T):
+        for k in range(K):
+            rows = []
+            for c in range(C):
+                if kp2d[c, t, k, 2] >= min_conf:
+                    x, y = und[c][t, k]
+                    w = kp2d[c, t, k, 2]
+                    rows += [w * (x * P[c][2] - P[c][0]), w * (y * P[c][2] - P[c][1])]
+            if len(rows) >= 4:
+                _, _, vt = np.linalg.svd(np.asarray(rows))
+                X[t, k] = vt[-1, :3] / vt[-1, 3]
+    res = np.full((C, T, K), np.nan)
+    for c, cam in enumerate(cams):
+        ok = np.isfinite(X).all(-1)
+        pts = np.where(ok[..., None], X, 0.0).reshape(-1, 3)
+        uv = cv2.projectPoints(pts, cv2.Rodrigues(np.asarray(cam.R_w2c))[0], np.asarray(cam.t_w2c),
+                               np.asarray(cam.K), np.asarray(cam.dist))[0].reshape(T, K, 2)
+        seen = ok & (kp2d[c, ..., 2] >= min_conf)
+        res[c][seen] = np.linalg.norm(uv - kp2d[c, ..., :2], axis=-1)[seen]
+    return X, res
+
+
+def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Umeyama: ``dst ~ s R src + t`` for ``(N, 3)`` point sets -> ``(s, R, t)``."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean())
+    return s, R, md - s * R @ ms
+
+
+def camera_errors(centers_fit, R_fit, centers_true, R_true, s, R, t) -> dict:
+    c = (s * (R @ centers_fit.T)).T + t
+    R_al = R_fit @ R.T  # world-to-camera in the calibration's world
+    ang = [float(np.arccos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1))) for a, b in zip(R_al, R_true)]
+    mcpe = np.linalg.norm(c - centers_true, axis=-1) * 100
+    return {"scale": s, "MCPE_cm": float(mcpe.mean()), "MCPE_cm_per_camera": mcpe.round(1).tolist(),
+            "MCOE_rad": float(np.mean(ang)), "MCOE_rad_per_camera": np.round(ang, 4).tolist()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("demo", type=Path, help="path to Pose2Sim's Demo_SinglePerson")
+    ap.add_argument("--work", type=Path, default=Path("runs/real_pose2sim"))
+    ap.add_argument("--detector-python", default=None, help="Python of an environment with mediapipe==0.10.21")
+    ap.add_argument("--detect-only", action="store_true", help="stop after detection and triangulation")
+    ap.add_argument("--min-conf", type=float, default=0.5, help="views used for the triangulation")
+    ap.add_argument("--set", dest="sets", action="append", default=[], help="fit config override KEY=VALUE")
+    a = ap.parse_args(argv)
+
+    from smartmocap.detect.run import DetectConfig, detect_sequence
+    from smartmocap.io.calib_import import read_qca
+    from smartmocap.io.sequence import load_sequence
+
+    calib = a.demo / "calibration" / "Calib.qca.txt"
+    seq_dir = a.work / "seq"
+    report: dict = {}
+    t0 = time.perf_counter()
+    det = detect_sequence(DetectConfig(input=a.demo / "videos", out=seq_dir, calib=calib, overwrite=True,
+                                       detector_python=a.detector_python), progress=True)
+    report["detect"] = {"wall_s": round(time.perf_counter() - t0, 2), **det}
+    seq = load_sequence(seq_dir)
+    truth = read_qca(calib)
+    cams = [truth[n] for n in seq.camera_names]
+    X, res = triangulate(seq.kp2d_obs, cams, a.min_conf)
+    names = seq.keypoint_format.names
+    per_kp = {n: float(np.nanmedian(res[..., k])) for k, n in enumerate(names) if np.isfinite(res[..., k]).any()}
+    report["triangulation"] = {"min_conf": a.min_conf, "residual_px_median": float(np.nanmedian(res)),
+                               "residual_px_p90": float(np.nanpercentile(res, 90)),
+                               "points_triangulated": float(np.isfinite(X).all(-1).mean()),
+                               "residual_px_median_per_keypoint": {k: round(v, 2) for k, v in per_kp.items()}}
+    for n in seq.camera_names:
+        d = det["cameras"][n]
+        print(f"{n}: {d['frames_with_subject']}/{d['frames']} frames with the subject, {d['frames_per_second']:.1f} frames/s")
+    print(f"triangulation residual: median {report['triangulation']['residual_px_median']:.1f} px, "
+          f"p90 {report['triangulation']['residual_px_p90']:.1f} px")
+    a.work.mkdir(parents=True, exist_ok=True)
+    if a.detect_only:
+        (a.work / "report.json").write_text(json.dumps(report, indent=2))
+        print(f"wrote {a.work / 'report.json'}")
+        return 0
+
+    from smartmocap.fitting.config import default_fit_config
+    from smartmocap.fitting.fit import fit
+    from smartmocap.io.results import load_result
+    from smartmocap.regressor import infer, layout
+
+    try:
+        layout.union_index(seq.keypoint_format)
+    except ValueError:  # regressor/layout.py predates extra formats: feed it the shared points only
+        from smartmocap.io.formats import overlap_format
+
+        orig = infer.regress_keypoints
+
+        def regress_overlap(model, kp2d, fmt, K, dist=None):
+            sub, cols = overlap_format(fmt, layout.UNION_NAMES)
+            return orig(model, np.asarray(kp2d)[..., cols, :], sub, K, dist)
+
+        infer.regress_keypoints = regress_overlap
+        print("note: the regressor reads the 21 points of MEDIAPIPE_POSE_33 its union knows (shim in this script)")
+    overrides = dict(s.split("=", 1) for s in a.sets)
+    cfg = default_fit_config(sequence=str(seq_dir), out=str(a.work / "fit"), **overrides)
+    t1 = time.perf_counter()
+    out = fit(cfg)
+    report["fit_wall_s"] = round(time.perf_counter() - t1, 1)
+    r = load_result(Path(out) / "result.npz")
+    index = {int(f): t for t, f in enumerate(seq.frame_ids)}
+    rows = [index.get(int(f)) for f in r["frame_ids"]]
+    keep = [i for i, t in enumerate(rows) if t is not None]
+    kp3d = np.asarray(r["keypoints3d"])[keep]
+    tri = X[[rows[i] for i in keep]]
+    jk = [names.index(n) for n in JOINT_POINTS]
+    ok = np.isfinite(kp3d[:, jk]).all(-1) & np.isfinite(tri[:, jk]).all(-1)
+    src, dst = kp3d[:, jk][ok], tri[:, jk][ok]
+    s, R, t = similarity(src, dst)
+    err = np.linalg.norm((s * (R @ src.T)).T + t - dst, axis=-1) * 100
+    R_fit = np.asarray(r["R_w2c"])[:, 0]
+    c_fit = np.einsum("cji,cj->ci", R_fit, -np.asarray(r["t_w2c"])[:, 0])
+    c_true = np.stack([-c.R_w2c.T @ c.t_w2c for c in cams])
+    R_true = np.stack([c.R_w2c for c in cams])
+    report["cameras_aligned_by_joints"] = camera_errors(c_fit, R_fit, c_true, R_true, s, R, t)
+    report["cameras_aligned_by_centres"] = camera_errors(c_fit, R_fit, c_true, R_true, *similarity(c_fit, c_true))
+    report["joints_vs_triangulation_cm"] = {"mean": float(err.mean()), "median": float(np.median(err)),
+                                            "p90": float(np.percentile(err, 90)), "scale": s}
+    report["targets"] = {"MCOE_rad < 0.1": report["cameras_aligned_by_joints"]["MCOE_rad"] < 0.1,
+                         "MCPE_cm < 30": report["cameras_aligned_by_joints"]["MCPE_cm"] < 30,
+                         "joints_cm < 8": report["joints_vs_triangulation_cm"]["mean"] < 8}
+    (a.work / "report.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps({k: report[k] for k in ("cameras_aligned_by_joints", "joints_vs_triangulation_cm", "targets")}, indent=2))
+    print(f"wrote {a.work / 'report.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

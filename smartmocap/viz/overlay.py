@@ -1,0 +1,645 @@
+"""The fitted body mesh over every camera's images: ``smartmocap render overlay``.
+
+Per camera and frame: the mesh of the result (shaded with a headlight, semi-transparent, outlined)
+over the camera's image when the sequence has ``images/<camera>/`` (matched to the frame by the
+last integer in the file name, like the keypoint files), else over a neutral canvas of the image
+size; then the detected keypoints (the result's ``kp2d_obs``: skeleton and white dots) and the
+reprojected ones (``kp2d_pred``, else the projection of ``keypoints3d``: red crosses). Written as
+``<out>/<camera>/<camera>_<frame id:06d>.png`` and ``<out>/<camera>.mp4`` (OpenCV's ``mp4v``), and
+``<out>/overlay_config.yaml`` (the resolved :class:`OverlayConfig`, which ``--config`` reads back).
+
+The inputs (:func:`load_context`): a fit folder (``result.npz`` + the ``config.yaml`` naming the
+sequence and the body model) or any result.npz-schema file, e.g. a synthetic scene's ``gt.npz``
+(its folder is then the sequence). Image sizes come from the sequence's ``cameras.yaml``, else the
+file's ``image_size``, else ``2 * principal point + 1``. Cameras run in parallel processes
+(``workers``); one frame is :func:`overlay_frame`, a pure function.
+
+Helpers shared with ``viz/scene3d.py``: :func:`find_result`, :func:`load_context`,
+:func:`parse_frames`, :func:`body_vertices`, :func:`check_outputs`, :class:`VideoOut`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import queue
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from smartmocap.errors import InputError
+from smartmocap.io.formats import KeypointFormat, format_for_count, get_format
+from smartmocap.viz import raster
+from smartmocap.viz.demo_pictures import CANVAS_RGB, MESH_RGB, REPROJECTED_RGB
+from smartmocap.viz.render import draw_keypoints
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+
+
+@dataclass
+class OverlayConfig:
+    """Settings of ``smartmocap render overlay``."""
+
+    result: str
+    """A fit folder holding result.npz, or a result.npz-schema file (e.g. a synthetic scene's gt.npz)."""
+    out: str | None = None
+    """Output folder; None: ``render/overlay`` beside the result file."""
+    sequence: str | None = None
+    """Sequence folder (cameras.yaml, images/); None: the fit's config.yaml, else the result's own folder
+    when it holds a cameras.yaml."""
+    cameras: list[str] = field(default_factory=list)
+    """Cameras to draw (names); empty: all."""
+    frames: str = ":"
+    """Frames to draw, ``A:B`` positions on the result's frame axis (0-based, B excluded, either may be
+    left out or negative, as in Python), or one position ``A``."""
+    every: int = 1
+    """Draw every K-th frame of ``frames`` (the video then plays at fps / K)."""
+    alpha: float = 0.6
+    """Opacity of the mesh."""
+    keypoints: bool = True
+    """Draw the detected and the reprojected keypoints."""
+    min_conf: float = 0.1
+    """Detected keypoints below this confidence are not drawn."""
+    video: bool = True
+    """Write ``<camera>.mp4``."""
+    png: bool = True
+    """Write the PNG frames."""
+    max_side: int = 0
+    """Longest side of the pictures in pixels (downscaled); 0: the camera's image size."""
+    body_model: str | None = None
+    """Body model (standin or a model file/folder); None: the fit's config.yaml, else standin."""
+    workers: int = 0
+    """Processes, one camera each at a time; 0: min(cameras, usable CPU cores)."""
+    overwrite: bool = False
+    """Replace this command's files in an existing output folder."""
+    progress: bool = True
+    """Show a progress bar."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Inputs
+# ---------------------------------------------------------------------------------------------
+def find_result(path: str | Path) -> Path:
+    """The result file of ``path`` (a folder holding result.npz, or a file); InputError naming it."""
+    p = Path(path)
+    if p.is_dir():
+        if not (p / "result.npz").is_file():
+            raise InputError(p, "no result.npz in this folder (give a fit folder or a result.npz-schema file)")
+        return p / "result.npz"
+    if not p.is_file():
+        raise InputError(p, "result not found (give a fit folder or a result.npz-schema file)")
+    return p
+
+
+@dataclass
+class ResultContext:
+    """A result and what drawing it needs."""
+
+    path: Path
+    """The result file."""
+    result: dict
+    """``load_result``'s dict."""
+    sequence: Path | None
+    """The sequence folder, when found."""
+    body_model: str
+    """Body model spec."""
+    image_sizes: np.ndarray
+    """``(C, 2)`` int (width, height)."""
+    dist: np.ndarray
+    """``(C, 5)`` lens distortion (zeros without cameras.yaml)."""
+    fmt: KeypointFormat | None
+    """The keypoint format of ``keypoints3d`` / ``kp2d_*``, when known."""
+    names: list[str] = field(default_factory=list)
+    """Camera names (the C axis)."""
+
+    def image_frame_ids(self) -> np.ndarray:
+        """``(T,)`` the input frame number of each row, for finding its image: ``frame_ids``, or for a
+        fit written on the prior's grid (``input_frame``) the nearest frame of the sequence."""
+        r = self.result
+        if "input_frame" not in r or self.sequence is None:
+            return np.asarray(r["frame_ids"], np.int64)
+        from smartmocap.io.keypoints import list_keypoint_files
+        from smartmocap.io.sequence import _frame_axis
+
+        ids = []
+        for name in self.names:
+            folder = self.sequence / "keypoints" / name
+            if folder.is_dir():
+                ids.append(np.fromiter(list_keypoint_files(folder), np.int64))
+        if not ids:
+            return np.asarray(r["frame_ids"], np.int64)
+        axis = _frame_axis(ids)
+        pos = np.clip(np.round(np.asarray(r["input_frame"], np.float64)).astype(np.int64), 0, len(axis) - 1)
+        return axis[pos]
+
+
+def _scene_settings(folder: Path) -> dict[str, str]:
+    """``sequence`` and ``body_model`` of a synthetic scene folder (synth_config.yaml), {} when none."""
+    import yaml
+
+    out: dict[str, str] = {}
+    if (folder / "cameras.yaml").is_file():
+        out["sequence"] = str(folder)
+    cfg = folder / "synth_config.yaml"
+    if cfg.is_file():
+        try:
+            raw = yaml.safe_load(cfg.read_text()) or {}
+        except yaml.YAMLError as e:
+            raise InputError(cfg, f"invalid YAML: {e}") from None
+        if isinstance(raw, dict) and raw.get("body_model"):
+            out["body_model"] = str(raw["body_model"])
+    return out
+
+
+def load_context(result_path: str | Path, sequence: str | Path | None = None, body_model: str | None = None
+                 ) -> ResultContext:
+    """Load ``result_path`` (a result file) and find its sequence folder, body model, image sizes,
+    distortion and keypoint format; InputError naming the bad file."""
+    from smartmocap.cli.evaluate_cmd import fit_settings
+    from smartmocap.io.cameras_yaml import read_cameras_yaml
+    from smartmocap.io.results import load_result
+
+    path = Path(result_path)
+    result = load_result(path)
+    names = [str(n) for n in np.asarray(result["camera_names"]).tolist()]
+    found = {**_scene_settings(path.parent), **fit_settings(path)}
+    seq = Path(sequence) if sequence is not None else (Path(found["sequence"]) if "sequence" in found else None)
+    if sequence is not None and not (seq / "cameras.yaml").is_file():
+        raise InputError(seq, "no cameras.yaml in this sequence folder")
+    if seq is not None and not (seq / "cameras.yaml").is_file():
+        seq = None
+    C = len(names)
+    sizes = np.zeros((C, 2), np.int64)
+    dist = np.zeros((C, 5), np.float64)
+    fmt: KeypointFormat | None = None
+    have = np.zeros(C, bool)
+    if seq is not None:
+        cams = read_cameras_yaml(seq / "cameras.yaml")
+        for c, n in enumerate(names):
+            if n in cams.cameras:
+                sizes[c] = cams.cameras[n].image_size
+                try:
+                    dist[c] = cams.cameras[n].dist5
+                except ValueError as e:
+                    raise InputError(seq / "cameras.yaml", str(e)) from None
+                have[c] = True
+        if cams.keypoint_format:
+            fmt = _format_or_none(cams.keypoint_format)
+    if not have.all() and np.shape(result.get("image_size")) == (C, 2):  # a synthetic truth's own facts
+        sizes[~have] = np.asarray(result["image_size"])[~have]
+        if np.shape(result.get("dist", ())) == (C, 5):
+            dist[~have] = np.asarray(result["dist"], np.float64)[~have]
+        have[:] = True
+    if not have.all():
+        K = np.asarray(result["K"], np.float64)
+        sizes[~have] = np.round(2 * K[~have][:, :2, 2] + 1).astype(np.int64)
+    if (sizes < 1).any():
+        raise InputError(path, f"cannot tell the image sizes (got {sizes.tolist()})")
+    if "keypoint_format" in result:
+        fmt = _format_or_none(str(np.asarray(result["keypoint_format"]))) or fmt
+    if fmt is None:
+        k = np.asarray(result["keypoints3d"]).shape[1]
+        try:
+            fmt = format_for_count(k)
+        except (ValueError, KeyError, InputError):
+            fmt = None
+    if fmt is not None and fmt.num_keypoints != np.asarray(result["keypoints3d"]).shape[1]:
+        fmt = None
+    spec = str(body_model or found.get("body_model") or "standin")
+    if spec != "standin" and "vertices" not in result:
+        from smartmocap.body.model import load_body_model
+
+        load_body_model(spec)  # a bad model file fails here, before any work (InputError naming it)
+    return ResultContext(path, result, seq, spec, sizes, dist, fmt, names)
+
+
+def _format_or_none(name: str) -> KeypointFormat | None:
+    try:
+        return get_format(name)
+    except ValueError:
+        return None
+
+
+_FRAMES = re.compile(r"^\s*(-?\d+)?\s*:\s*(-?\d+)?\s*$")
+
+
+def parse_frames(spec: str, num_frames: int, every: int = 1) -> list[int]:
+    """Rows of a frame axis of ``num_frames`` selected by ``spec`` (``"A:B"``, a Python slice; ``"A"``
+    alone: that one frame) and ``every`` (a step); InputError for bad syntax or an empty selection."""
+    if int(every) < 1:
+        raise InputError(None, f"every must be >= 1, got {every}")
+    s = str(spec).strip()
+    if re.fullmatch(r"-?\d+", s):
+        a = int(s)
+        rows = list(range(num_frames))[a:a + 1] if a != -1 else list(range(num_frames))[-1:]
+    else:
+        m = _FRAMES.match(s)
+        if not m:
+            raise InputError(None, f"frames {spec!r}: expected A:B (e.g. 0:100, 50:, :-10)")
+        a = int(m[1]) if m[1] is not None else None
+        b = int(m[2]) if m[2] is not None else None
+        rows = list(range(num_frames))[slice(a, b, int(every))]
+    if not rows:
+        raise InputError(None, f"frames {spec!r} (every {every}) selects no frame of the {num_frames}")
+    return rows
+
+
+def output_folder(out: str | None, result_path: Path, kind: str) -> Path:
+    """``out``, else ``render/<kind>`` beside the result file."""
+    return Path(out) if out else result_path.parent / "render" / kind
+
+
+def check_outputs(paths: Sequence[Path], overwrite: bool) -> None:
+    """InputError for the first of ``paths`` that exists, unless ``overwrite`` (then they are removed)."""
+    for p in paths:
+        if p.exists() or p.is_symlink():
+            if not overwrite:
+                raise InputError(p, "exists; pass --overwrite to replace it (or choose another --out)")
+    if overwrite:
+        for p in paths:
+            if p.is_file() or p.is_symlink():
+                p.unlink()
+
+
+def body_vertices(result: dict, body_model, rows: Sequence[int], chunk: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh of ``result`` at ``rows``: ``(vertices (N, V, 3) float32 world, faces (F, 3) int64)``.
+    Uses the result's ``vertices`` when present, else poses ``body_model`` (a spec or a loaded model)."""
+    rows = list(rows)
+    from smartmocap.body.model import load_body_model
+
+    model = load_body_model(body_model) if isinstance(body_model, (str, Path)) else body_model
+    faces = model.faces.cpu().numpy().astype(np.int64)
+    if "vertices" in result and np.asarray(result["vertices"]).shape[1] == model.num_vertices:
+        return np.asarray(result["vertices"], np.float32)[rows], faces
+    from smartmocap.viz.demo_pictures import fitted_vertices
+
+    parts = [fitted_vertices(result, model, rows[i:i + chunk]).astype(np.float32) for i in range(0, len(rows), chunk)]
+    return np.concatenate(parts), faces
+
+
+def reprojections(ctx: ResultContext) -> np.ndarray | None:
+    """``(C, T, K, 2)`` the result's reprojected keypoints: ``kp2d_pred``, else ``keypoints3d`` projected
+    (NaN behind a camera or where the body has no such point)."""
+    r = ctx.result
+    if "kp2d_pred" in r:
+        return np.asarray(r["kp2d_pred"], np.float64)
+    X = np.asarray(r["keypoints3d"], np.float64)  # (T, K, 3)
+    R, t, K = np.asarray(r["R_w2c"], np.float64), np.asarray(r["t_w2c"], np.float64), np.asarray(r["K"], np.float64)
+    pc = np.einsum("ctij,tkj->ctki", R, X) + t[:, :, None, :]
+    out = np.stack([raster.project(pc[c], K[c], ctx.dist[c]) for c in range(len(K))])
+    out[pc[..., 2] <= 1e-6] = np.nan
+    return out
+
+
+class VideoOut:
+    """An MP4 writer (OpenCV ``mp4v``) taking RGB frames; frames of odd size are padded by one pixel."""
+
+    def __init__(self, path: str | Path, fps: float, size: tuple[int, int]):
+        w, h = int(size[0]), int(size[1])
+        self.size = (w + w % 2, h + h % 2)
+        self.path = Path(path)
+        self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), self.size)
+        if not self.writer.isOpened():
+            raise RuntimeError(f"{self.path}: OpenCV cannot write mp4v video here (no FFmpeg backend?)")
+
+    def write(self, rgb: np.ndarray, bgr: np.ndarray | None = None) -> None:
+        """Add a frame: ``rgb (H, W, 3)`` uint8, or the same already in BGR order as ``bgr``."""
+        img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR) if bgr is None else bgr
+        h, w = img.shape[:2]
+        if (w, h) != self.size:
+            img = cv2.copyMakeBorder(img, 0, self.size[1] - h, 0, self.size[0] - w, cv2.BORDER_REPLICATE)
+        self.writer.write(img)
+
+    def close(self) -> None:
+        self.writer.release()
+
+
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+"""Fast PNG settings: one filter instead of libpng's adaptive choice (3x faster, files about as small)."""
+
+
+def write_png(path: Path, rgb: np.ndarray, bgr: np.ndarray | None = None) -> None:
+    """Write an RGB image ``rgb (H, W, 3)`` uint8 (or the same in BGR order as ``bgr``) as a PNG."""
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR) if bgr is None else bgr, PNG_PARAMS):
+        raise RuntimeError(f"{path}: could not write the image")
+
+
+def image_index(folder: Path | None) -> dict[int, Path]:
+    """Frame id (the last integer of the name) -> image file of ``images/<camera>/``; {} without one."""
+    from smartmocap.io.keypoints import frame_id_from_name
+
+    if folder is None or not folder.is_dir():
+        return {}
+    out: dict[int, Path] = {}
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file():
+            try:
+                out.setdefault(frame_id_from_name(p), p)
+            except (ValueError, InputError):
+                continue
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# One frame
+# ---------------------------------------------------------------------------------------------
+def scaled_intrinsics(K: np.ndarray, scale: float) -> np.ndarray:
+    """``K`` of the image resized by ``scale`` (pixel centres at integers: ``u' = s (u + 0.5) - 0.5``)."""
+    Ks = np.asarray(K, np.float64).copy()
+    Ks[:2, :2] *= scale
+    Ks[:2, 2] = scale * (Ks[:2, 2] + 0.5) - 0.5
+    return Ks
+
+
+def overlay_frame(vertices_w: np.ndarray, faces: np.ndarray, K: np.ndarray, R_w2c: np.ndarray, t_w2c: np.ndarray,
+                  size: tuple[int, int], background: np.ndarray | None = None, detected: np.ndarray | None = None,
+                  reprojected: np.ndarray | None = None, fmt: KeypointFormat | str | None = None, alpha: float = 0.6,
+                  dist: np.ndarray | None = None, min_conf: float = 0.1, caption: str = "", outline: bool = True,
+                  color: Sequence[float] = MESH_RGB) -> tuple[np.ndarray, raster.Fragments]:
+    """One overlay picture.
+
+    ``vertices_w (V, 3)`` world, ``faces (F, 3)``, ``K (3, 3)``, ``R_w2c (3, 3)``, ``t_w2c (3,)`` of the
+    picture (scale ``K`` with :func:`scaled_intrinsics` for a resized one), ``size (width, height)``;
+    ``background``: ``(height, width, 3)`` uint8 RGB or None (:data:`CANVAS_RGB`); ``detected (K, 3)``
+    (u, v, confidence) and ``reprojected (K, 2)`` pixels of the picture, either None; ``fmt`` the
+    keypoints' format (None: dots without a skeleton). -> ``(image (height, width, 3) uint8 RGB,
+    the mesh's fragments)``.
+    """
+    w, h = int(size[0]), int(size[1])
+    if background is None:
+        base = np.empty((h, w, 3), np.uint8)
+        base[:] = CANVAS_RGB
+    else:
+        base = np.ascontiguousarray(background, dtype=np.uint8)
+        if base.shape != (h, w, 3):
+            raise ValueError(f"background has shape {base.shape}; expected {(h, w, 3)}")
+    vc = np.asarray(vertices_w, np.float64) @ np.asarray(R_w2c, np.float64).T + np.asarray(t_w2c, np.float64)
+    frag = raster.rasterize(vc, faces, K, (w, h), dist=dist)
+    rgb = raster.shade(frag, vc, faces, color)
+    img = raster.composite(base, frag, rgb, alpha, outline=0.6 if outline else 0.0)
+    small = min(w, h) < 600
+    if detected is not None:
+        kp = np.asarray(detected, np.float64)
+        if fmt is not None and (get_format(fmt) if isinstance(fmt, str) else fmt).num_keypoints == len(kp):
+            img = draw_keypoints(img, kp, fmt, min_conf=min_conf, radius=3 if small else 4, thickness=1 if small else 2)
+        else:
+            for u, v, c in kp[:, :3]:
+                if np.isfinite(u) and np.isfinite(v) and c >= min_conf:
+                    cv2.circle(img, (int(round(u)), int(round(v))), 3 if small else 4, (255, 255, 255), -1, cv2.LINE_AA)
+    if reprojected is not None:
+        for u, v in np.asarray(reprojected, np.float64)[:, :2]:
+            if np.isfinite(u) and np.isfinite(v) and -w < u < 2 * w and -h < v < 2 * h:
+                cv2.drawMarker(img, (int(round(u)), int(round(v))), REPROJECTED_RGB, cv2.MARKER_CROSS,
+                               7 if small else 11, 1 if small else 2, cv2.LINE_AA)
+    if caption:
+        band = max(18, h // 30)
+        img[:band] = (0.35 * img[:band]).astype(np.uint8)
+        cv2.putText(img, caption, (6, int(band * 0.72)), cv2.FONT_HERSHEY_SIMPLEX, band / 32.0, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+    return img, frag
+
+
+# ---------------------------------------------------------------------------------------------
+# One camera
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class CameraJob:
+    """Everything one camera's overlays need (picklable; the vertices are shared separately)."""
+
+    name: str
+    kind: str
+    """``static`` or ``moving``."""
+    K: np.ndarray
+    """(3, 3) of the pictures (scaled)."""
+    dist: np.ndarray
+    """(5,)"""
+    R: np.ndarray
+    """(N, 3, 3) world-to-camera per drawn frame."""
+    t: np.ndarray
+    """(N, 3)"""
+    size: tuple[int, int]
+    """Pictures' (width, height)."""
+    scale: float
+    """Pictures' size over the camera's image size."""
+    frame_ids: list[int]
+    """(N,) frame ids of the drawn frames (for names and captions)."""
+    images: list[str | None]
+    """(N,) background image files, or None (the canvas)."""
+    detected: np.ndarray | None
+    """(N, K, 3) in the camera's pixels."""
+    reprojected: np.ndarray | None
+    """(N, K, 2) in the camera's pixels."""
+    fmt: str | None
+    alpha: float
+    min_conf: float
+    png_dir: str | None
+    video: str | None
+    fps: float
+
+
+_SHARED: dict[str, Any] = {}
+
+
+def _init_worker(vertices: np.ndarray, faces: np.ndarray, ticks) -> None:
+    _SHARED.update(vertices=vertices, faces=faces, ticks=ticks)
+
+
+def _run_worker(job: CameraJob) -> list[str]:
+    ticks = _SHARED.get("ticks")
+    return render_camera(job, _SHARED["vertices"], _SHARED["faces"], tick=(lambda: ticks.put(1)) if ticks else None)
+
+
+def _load_background(path: str | None, size: tuple[int, int]) -> np.ndarray | None:
+    if path is None:
+        return None
+    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    if img is None:
+        return None
+    if (img.shape[1], img.shape[0]) != tuple(size):
+        img = cv2.resize(img, tuple(size), interpolation=cv2.INTER_AREA)
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def render_camera(job: CameraJob, vertices: np.ndarray, faces: np.ndarray, tick: Callable[[], None] | None = None
+                  ) -> list[str]:
+    """Draw ``job``'s frames (``vertices (N, V, 3)`` world, one per frame); write its PNGs and video
+    -> the files written."""
+    written: list[str] = []
+    video = VideoOut(job.video, job.fps, job.size) if job.video else None
+    fmt = get_format(job.fmt) if job.fmt else None
+    s = job.scale
+    try:
+        for i, fid in enumerate(job.frame_ids):
+            det = None
+            if job.detected is not None:
+                det = np.asarray(job.detected[i], np.float64).copy()
+                det[:, :2] = s * (det[:, :2] + 0.5) - 0.5
+            rep = None if job.reprojected is None else s * (np.asarray(job.reprojected[i], np.float64) + 0.5) - 0.5
+            img, _ = overlay_frame(vertices[i], faces, job.K, job.R[i], job.t[i], job.size,
+                                   background=_load_background(job.images[i], job.size), detected=det, reprojected=rep,
+                                   fmt=fmt, alpha=job.alpha, dist=job.dist, min_conf=job.min_conf,
+                                   caption=f"{job.name} ({job.kind}), frame {fid}: fitted mesh, detected (dots), "
+                                           "reprojected (red +)")
+            bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+            if job.png_dir:
+                p = Path(job.png_dir) / f"{job.name}_{fid:06d}.png"
+                write_png(p, img, bgr)
+                written.append(str(p))
+            if video is not None:
+                video.write(img, bgr)
+            if tick:
+                tick()
+    finally:
+        if video is not None:
+            video.close()
+    if job.video:
+        written.append(job.video)
+    return written
+
+
+# ---------------------------------------------------------------------------------------------
+# The command
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class OverlayPlan:
+    """A checked overlay run (nothing written yet)."""
+
+    cfg: OverlayConfig
+    ctx: ResultContext
+    out: Path
+    cameras: list[int]
+    rows: list[int]
+
+
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _own_files(out: Path, name: str) -> list[Path]:
+    pat = re.compile(rf"^{re.escape(name)}_\d+\.png$")
+    folder = out / name
+    pngs = sorted(p for p in folder.iterdir() if pat.match(p.name)) if folder.is_dir() else []
+    return [*pngs, out / f"{name}.mp4"]
+
+
+def plan_overlay(cfg: OverlayConfig) -> OverlayPlan:
+    """Check every setting, the inputs and the output folder; InputError naming the problem."""
+    if not 0.0 <= cfg.alpha <= 1.0:
+        raise InputError(None, f"alpha must be in [0, 1], got {cfg.alpha}")
+    if cfg.max_side < 0 or 0 < cfg.max_side < 32:
+        raise InputError(None, f"max_side must be 0 or >= 32, got {cfg.max_side}")
+    if cfg.workers < 0:
+        raise InputError(None, f"workers must be >= 0, got {cfg.workers}")
+    if not (cfg.video or cfg.png):
+        raise InputError(None, "nothing to write: both video and png are off")
+    ctx = load_context(find_result(cfg.result), cfg.sequence, cfg.body_model)
+    unknown = [n for n in cfg.cameras if n not in ctx.names]
+    if unknown:
+        raise InputError(ctx.path, f"camera(s) {unknown} not in the result (its cameras: {ctx.names})")
+    cams = [ctx.names.index(n) for n in cfg.cameras] if cfg.cameras else list(range(len(ctx.names)))
+    rows = parse_frames(cfg.frames, len(ctx.result["frame_ids"]), cfg.every)
+    out = output_folder(cfg.out, ctx.path, "overlay")
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    if not cfg.overwrite:
+        check_outputs([p for c in cams for p in _own_files(out, ctx.names[c])] + [out / "overlay_config.yaml"], False)
+    return OverlayPlan(cfg, ctx, out, cams, rows)
+
+
+def camera_jobs(plan: OverlayPlan) -> list[CameraJob]:
+    """One :class:`CameraJob` per camera of ``plan``."""
+    cfg, ctx, rows = plan.cfg, plan.ctx, plan.rows
+    r = ctx.result
+    obs = np.asarray(r["kp2d_obs"], np.float64) if cfg.keypoints and "kp2d_obs" in r else None
+    rep = reprojections(ctx) if cfg.keypoints else None
+    fids = [int(f) for f in np.asarray(r["frame_ids"])[rows]]
+    image_ids = ctx.image_frame_ids()[rows]
+    jobs = []
+    for c in plan.cameras:
+        name = ctx.names[c]
+        w, h = (int(x) for x in ctx.image_sizes[c])
+        scale = min(1.0, cfg.max_side / max(w, h)) if cfg.max_side else 1.0
+        size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+        index = image_index(ctx.sequence / "images" / name) if ctx.sequence is not None else {}
+        jobs.append(CameraJob(
+            name=name, kind="moving" if bool(r["moving"][c]) else "static", K=scaled_intrinsics(r["K"][c], scale),
+            dist=ctx.dist[c], R=np.asarray(r["R_w2c"][c], np.float64)[rows], t=np.asarray(r["t_w2c"][c], np.float64)[rows],
+            size=size, scale=scale, frame_ids=fids, images=[str(index[int(f)]) if int(f) in index else None for f in image_ids],
+            detected=None if obs is None else obs[c, rows], reprojected=None if rep is None else rep[c, rows],
+            fmt=ctx.fmt.name if ctx.fmt else None, alpha=cfg.alpha, min_conf=cfg.min_conf,
+            png_dir=str(plan.out / name) if cfg.png else None,
+            video=str(plan.out / f"{name}.mp4") if cfg.video else None, fps=float(r["fps"]) / cfg.every))
+    return jobs
+
+
+def run_jobs(jobs: list[CameraJob], vertices: np.ndarray, faces: np.ndarray, workers: int,
+             tick: Callable[[int], None] | None = None) -> list[list[str]]:
+    """Run camera jobs, in ``workers`` spawned processes when > 1 (else here); ``tick(n)`` as frames finish."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [render_camera(j, vertices, faces, tick=(lambda: tick(1)) if tick else None) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = mp.get_context("spawn")
+    ticks = ctx.Queue()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(vertices, faces, ticks)) as ex:
+        futures = [ex.submit(_run_worker, j) for j in jobs]
+        while not all(f.done() for f in futures):
+            try:
+                n = ticks.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if tick:
+                tick(n)
+        results = [f.result() for f in futures]
+    while True:
+        try:
+            n = ticks.get_nowait()
+        except queue.Empty:
+            break
+        if tick:
+            tick(n)
+    return results
+
+
+def render_overlays(cfg: OverlayConfig, plan: OverlayPlan | None = None) -> dict[str, Any]:
+    """Run ``smartmocap render overlay`` -> ``{"out", "cameras": {name: [files]}, "frames", "seconds"}``."""
+    from tqdm import tqdm
+
+    from smartmocap import config
+
+    t0 = time.time()
+    plan = plan or plan_overlay(cfg)
+    out = plan.out
+    if cfg.overwrite:
+        check_outputs([p for c in plan.cameras for p in _own_files(out, plan.ctx.names[c])]
+                      + [out / "overlay_config.yaml"], overwrite=True)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = camera_jobs(plan)
+    for j in jobs:
+        if j.png_dir:
+            Path(j.png_dir).mkdir(parents=True, exist_ok=True)
+    with tqdm(total=len(jobs) * len(plan.rows), desc="overlay", unit="img", disable=not cfg.progress,
+              dynamic_ncols=True) as bar:
+        bar.set_postfix_str("posing the body")
+        verts, faces = body_vertices(plan.ctx.result, plan.ctx.body_model, plan.rows)
+        bar.set_postfix_str("")
+        workers = cfg.workers or min(len(jobs), usable_cores())
+        files = run_jobs(jobs, verts, faces, workers, tick=bar.update)
+    seconds = time.time() - t0
+    config.dump(dataclasses.replace(cfg, overwrite=False), out / "overlay_config.yaml",
+                extra={"_command": "render overlay", "_render": {"result": str(plan.ctx.path), "sequence":
+                       None if plan.ctx.sequence is None else str(plan.ctx.sequence), "frames": len(plan.rows),
+                       "cameras": [j.name for j in jobs], "seconds": round(seconds, 2)}})
+    return {"out": out, "cameras": {j.name: f for j, f in zip(jobs, files)}, "frames": len(plan.rows),
+            "seconds": seconds}

@@ -1,0 +1,329 @@
+"""`smartmocap detect` without mediapipe: a fake detector on tiny generated videos / image folders,
+the calibration readers, the fov guess, errors, and the MEDIAPIPE_POSE_33 body regressor."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from smartmocap.body.keypoints import KeypointRegressor
+from smartmocap.body.model import load_body_model
+from smartmocap.cli.main import main
+from smartmocap.detect.base import Detector
+from smartmocap.detect.run import DetectConfig, detect_sequence, parse_frames
+from smartmocap.detect.sources import find_sources
+from smartmocap.errors import InputError
+from smartmocap.io.calib_import import read_calibration, read_qca
+from smartmocap.io.formats import ALL_FORMATS, format_for_count, get_format, overlap_format
+from smartmocap.io.sequence import load_sequence
+
+MP = get_format("MEDIAPIPE_POSE_33")
+W, H = 64, 48
+
+
+def _subject(frame: int) -> np.ndarray:
+    """The known person of a frame: 33 points on a small grid that drifts right by 1 px a frame."""
+    k = np.arange(33)
+    return np.stack([10.0 + (k % 6) * 3 + frame, 5.0 + (k // 6) * 5, 0.5 + 0.01 * k], -1).astype(np.float32)
+
+
+class FakeDetector:
+    """Reads the frame number from the image's top-left pixel; sees the subject and, in odd
+    frames, a smaller, less confident distractor far away (listed first)."""
+
+    keypoint_format = "MEDIAPIPE_POSE_33"
+    name = "fake"
+
+    def __init__(self):
+        self.resets = 0
+        self.calls = 0
+
+    def detect(self, image_bgr):
+        self.calls += 1
+        frame = int(round(float(image_bgr[4:12, 4:12, 1].mean()) / 40.0))
+        people = [_subject(frame)]
+        if frame % 2:
+            d = _subject(0) * np.array([0.3, 0.3, 0.5], np.float32) + np.array([40, 30, 0], np.float32)
+            people.insert(0, d)
+        return people
+
+    def reset(self):
+        self.resets += 1
+
+    def close(self):
+        pass
+
+
+def _frame_image(frame: int) -> np.ndarray:
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:16, :16] = (40 * frame, 40 * frame, 40 * frame)
+    return img
+
+
+def _video(path, n, fps=25.0):
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (W, H))
+    assert vw.isOpened()
+    for t in range(n):
+        vw.write(_frame_image(t))
+    vw.release()
+
+
+@pytest.fixture()
+def videos(tmp_path):
+    d = tmp_path / "videos"
+    d.mkdir()
+    _video(d / "camA.mp4", 6)
+    _video(d / "camB.mp4", 6)
+    return d
+
+
+def test_fake_detector_is_a_detector():
+    assert isinstance(FakeDetector(), Detector)
+
+
+def test_video_reader(videos):
+    srcs = find_sources(videos)
+    assert [s.name for s in srcs] == ["camA", "camB"]
+    s = srcs[0]
+    assert s.kind == "video" and s.image_size == (W, H) and s.fps == pytest.approx(25.0) and s.num_frames == 6
+    got = [(i, int(round(float(img[4:12, 4:12, 1].mean()) / 40))) for i, img in s.frames(1, 5, 2)]
+    assert got == [(1, 1), (3, 3)]
+
+
+def test_detect_videos_end_to_end(tmp_path, videos):
+    out = tmp_path / "seq"
+    det = FakeDetector()
+    rep = detect_sequence(DetectConfig(input=videos, out=out), detector=det, progress=False)
+    assert det.resets == 2 and det.calls == 12
+    seq = load_sequence(out)
+    assert seq.keypoint_format.name == "MEDIAPIPE_POSE_33" and seq.camera_names == ["camA", "camB"]
+    assert seq.fps == pytest.approx(25.0) and seq.num_frames == 6
+    for t in range(6):  # the subject is kept in every frame, the distractor never
+        np.testing.assert_allclose(seq.kp2d_obs[0, t], _subject(t), atol=1e-3)
+    # one person per file
+    data = json.loads((out / "keypoints" / "camA" / "camA_000000000001_keypoints.json").read_text())
+    assert len(data["people"]) == 1
+    c = rep["cameras"]["camA"]
+    assert c["ambiguous_frames"] == 3 and c["frames_with_subject"] == 6 and c["detection_rate"] == 1.0
+    assert c["frames_per_second"] > 0
+    # guessed intrinsics: 65 deg horizontal, warned in the report and flagged in cameras.yaml
+    f = 0.5 * W / math.tan(math.radians(65) / 2)
+    np.testing.assert_allclose(seq.cameras["camA"].K, [[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]])
+    assert any("GUESSED" in w and "65 deg" in w for w in rep["warnings"])
+    assert "GUESSED" in (out / "cameras.yaml").read_text().splitlines()[0]
+    cfg = yaml.safe_load((out / "detect_config.yaml").read_text())
+    assert cfg["fov"] == 65.0 and cfg["every"] == 1
+    # an existing sequence is refused before any work
+    det2 = FakeDetector()
+    with pytest.raises(InputError, match="already exists"):
+        detect_sequence(DetectConfig(input=videos, out=out), detector=det2, progress=False)
+    assert det2.calls == 0
+
+
+def test_detect_image_folders_frames_every_fov_images(tmp_path):
+    src = tmp_path / "imgs"
+    for cam in ("left", "right"):
+        (src / cam).mkdir(parents=True)
+        for t in range(7):
+            cv2.imwrite(str(src / cam / f"img_{t:03d}.png"), _frame_image(t))
+    out = tmp_path / "seq"
+    cfg = DetectConfig(input=src, out=out, fps=30.0, frames="1:6", every=2, fov=90.0, images=True, image_max_side=32)
+    detect_sequence(cfg, detector=FakeDetector(), progress=False)
+    seq = load_sequence(out)
+    assert seq.fps == pytest.approx(15.0) and seq.num_frames == 3  # source frames 1, 3, 5
+    for t, src_frame in enumerate((1, 3, 5)):
+        np.testing.assert_allclose(seq.kp2d_obs[1, t], _subject(src_frame), atol=1e-3)
+    assert seq.cameras["left"].K[0, 0] == pytest.approx(0.5 * W / math.tan(math.radians(45)))
+    imgs = sorted((out / "images" / "left").iterdir())
+    assert len(imgs) == 3 and cv2.imread(str(imgs[0])).shape[:2] == (24, 32)
+
+
+def test_image_folders_need_fps(tmp_path):
+    (tmp_path / "imgs" / "c1").mkdir(parents=True)
+    cv2.imwrite(str(tmp_path / "imgs" / "c1" / "a.png"), _frame_image(0))
+    with pytest.raises(InputError, match="--fps") as e:
+        detect_sequence(DetectConfig(input=tmp_path / "imgs", out=tmp_path / "o"), detector=FakeDetector(), progress=False)
+    assert e.value.path.name == "c1"
+
+
+def test_errors_name_the_file(tmp_path, videos):
+    with pytest.raises(InputError) as e:
+        detect_sequence(DetectConfig(input=tmp_path / "nope", out=tmp_path / "o"), detector=FakeDetector(), progress=False)
+    assert e.value.path.name == "nope"
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cam_1\n")
+    with pytest.raises(InputError) as e:
+        detect_sequence(DetectConfig(input=videos, out=tmp_path / "o", calib=bad), detector=FakeDetector(), progress=False)
+    assert e.value.path == bad
+    other = tmp_path / "Calib.toml"
+    _write_toml(other, names=("camA", "camZ"))
+    with pytest.raises(InputError, match="no camera 'camB'") as e:
+        detect_sequence(DetectConfig(input=videos, out=tmp_path / "o", calib=other), detector=FakeDetector(), progress=False)
+    assert e.value.path == other
+    with pytest.raises(InputError, match="A:B"):
+        parse_frames("3")
+    assert parse_frames("5:") == (5, None) and parse_frames(None) == (0, None)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="no videos"):
+        find_sources(tmp_path / "empty")
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "cam.mp4").write_bytes(b"not a video")
+    with pytest.raises(InputError) as e:
+        find_sources(junk)
+    assert e.value.path.name == "cam.mp4"
+
+
+def test_cli_detect_with_calibration_and_extrinsics(tmp_path, videos, monkeypatch, capsys):
+    import smartmocap.detect.run as run_mod
+
+    monkeypatch.setattr(run_mod, "make_detector", lambda cfg: FakeDetector())
+    calib = tmp_path / "Calib.toml"
+    _write_toml(calib, names=("cam_a", "cam_b"), size=(2 * W, 2 * H))  # matched without case/punctuation, scaled
+    out = tmp_path / "seq"
+    assert main(["detect", str(videos), "--out", str(out), "--calib", str(calib)]) == 0
+    text = capsys.readouterr().out
+    assert "100%" in text and "frames/s" in text and "scaled by 0.5" in text
+    seq = load_sequence(out)
+    assert seq.cameras["camA"].K[0, 0] == pytest.approx(50.0) and seq.cameras["camA"].R_w2c is None
+    assert "GUESSED" not in (out / "cameras.yaml").read_text()
+    out2 = tmp_path / "seq2"
+    assert main(["detect", str(videos), "--out", str(out2), "--calib", str(calib), "--calib-extrinsics"]) == 0
+    seq2 = load_sequence(out2)
+    np.testing.assert_allclose(seq2.cameras["camB"].t_w2c, [0.1, 0.2, 3.0])
+    assert main(["detect", str(videos), "--out", str(out2)]) == 2  # exists: a one-line error
+    assert "already exists" in capsys.readouterr().err
+
+
+def _write_toml(path, names=("cam1", "cam2"), size=(W, H)):
+    parts = []
+    for i, n in enumerate(names):
+        parts.append(f"""[cam_{i + 1}]
+name = "{n}"
+size = [ {size[0]}.0, {size[1]}.0,]
+matrix = [ [ 100.0, 0.0, {size[0] / 2 - 0.5},], [ 0.0, 100.0, {size[1] / 2 - 0.5},], [ 0.0, 0.0, 1.0,],]
+distortions = [ 0.01, -0.02, 0.0, 0.0,]
+rotation = [ 0.0, 0.0, 0.0,]
+translation = [ 0.1, 0.2, 3.0,]
+fisheye = false
+""")
+    path.write_text("\n".join(parts) + "\n[metadata]\nadjusted = false\nerror = 0.0\n")
+
+
+def test_read_calib_toml(tmp_path):
+    p = tmp_path / "Calib.toml"
+    _write_toml(p)
+    c = read_calibration(p)
+    assert list(c) == ["cam1", "cam2"] and c["cam1"].image_size == (W, H) and c["cam1"].R_w2c is None
+    np.testing.assert_allclose(c["cam2"].dist, [0.01, -0.02, 0, 0])
+    assert read_calibration(p, extrinsics=True)["cam1"].t_w2c is not None
+
+
+def test_read_intri_yml_and_extri(tmp_path):
+    fs = cv2.FileStorage(str(tmp_path / "intri.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", ["1", "2"])
+    for i, n in enumerate(["1", "2"]):
+        fs.write(f"K_{n}", np.array([[500.0 + i, 0, 320], [0, 501.0, 240], [0, 0, 1]]))
+        fs.write(f"dist_{n}", np.array([[0.1, 0.0, 0.0, 0.0, 0.0]]))
+    fs.release()
+    fs = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("names", ["1", "2"])
+    for n in ["1", "2"]:
+        fs.write(f"R_{n}", np.array([[0.0], [0.0], [np.pi / 2]]))
+        fs.write(f"T_{n}", np.array([[1.0], [2.0], [3.0]]))
+    fs.release()
+    c = read_calibration(tmp_path / "intri.yml")
+    assert list(c) == ["1", "2"] and c["2"].K[0, 0] == 501.0 and c["1"].image_size is None and c["1"].R_w2c is None
+    c = read_calibration(tmp_path / "intri.yml", extrinsics=True)
+    np.testing.assert_allclose(c["1"].R_w2c, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-9)
+    np.testing.assert_allclose(c["2"].t_w2c, [1, 2, 3])
+
+
+QCA = """<?xml version='1.0' encoding='ASCII'?>
+<calibration created="x" type="regular">
+  <cameras>
+    <camera active="1" avg-residual="0.4" model="none" serial="cam01" viewrotation="0">
+      <fov_video bottom="1919" left="0" right="1087" top="0"/>
+      <transform r11="1" r12="0" r13="0" r21="0" r22="0" r23="1" r31="0" r32="-1" r33="0" x="1000" y="-3000" z="1500"/>
+      <intrinsic centerPointU="34816" centerPointV="61440" focalLengthU="107520" focalLengthV="107584"
+        radialDistortion1="-0.064" radialDistortion2="0.128" radialDistortion3="0" tangentalDistortion1="0.0064"
+        tangentalDistortion2="0" skew="0"/>
+    </camera>
+  </cameras>
+</calibration>
+"""
+
+
+def test_read_qca(tmp_path):
+    p = tmp_path / "Calib.qca.txt"
+    p.write_text(QCA)
+    c = read_qca(p)["cam01"]
+    assert c.image_size == (1088, 1920)
+    np.testing.assert_allclose(c.K, [[1680, 0, 544], [0, 1681, 960], [0, 0, 1]])
+    np.testing.assert_allclose(c.dist, [-0.001, 0.002, 0.0001, 0])
+    center = -c.R_w2c.T @ c.t_w2c
+    np.testing.assert_allclose(center, [1.0, -3.0, 1.5])
+    # M has the camera's -z (its viewing direction, after the flip) along world +y, image down along -z
+    np.testing.assert_allclose(c.R_w2c[2], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(c.R_w2c[1], [0, 0, -1], atol=1e-12)
+    assert read_calibration(p)["cam01"].R_w2c is None
+    bad = tmp_path / "bad.qca.txt"
+    bad.write_text(QCA.replace('focalLengthU="107520"', 'focalLengthU="abc"'))
+    with pytest.raises(InputError, match="focalLengthU") as e:
+        read_qca(bad)
+    assert e.value.path == bad
+
+
+def test_mediapipe_format_registered():
+    assert "MEDIAPIPE_POSE_33" in ALL_FORMATS and MP.num_keypoints == 33
+    assert format_for_count(33) is MP and get_format("mediapipe-pose-33") is MP
+    sub, cols = overlap_format(MP, get_format("BODY_25").names + ("upper_neck", "head_top", "head"))
+    assert len(cols) == 21 and "left_big_toe" in sub.names and MP.names[cols[sub.names.index("left_big_toe")]] == "left_foot_index"
+
+
+@pytest.mark.parametrize("kind", ["standin"])
+def test_mediapipe_regressor_on_the_standin(kind):
+    m = load_body_model(kind)
+    reg = KeypointRegressor(m, "MEDIAPIPE_POSE_33")
+    I = torch.eye(3)
+    j, p = m.joints_and_points(torch.zeros(10), I, I.expand(21, 3, 3), torch.zeros(3), reg.vertex_ids)
+    kp = reg(j, p)
+    n = MP.names
+    assert kp.shape == (33, 3) and torch.isfinite(kp).all(), reg.sources
+    P = {name: kp[k] for k, name in enumerate(n)}
+    for name in n:  # left on +X, right on -X
+        if name.startswith("left_"):
+            assert P[name][0] > 0.01 and P["right_" + name[5:]][0] < -0.01, name
+    assert P["mouth_left"][0] > 0.01 and P["mouth_right"][0] < -0.01
+    # face: eyes above the mouth, below... the nose between them; mouth in front of the ears
+    assert P["left_eye"][1] > P["nose"][1] > P["mouth_left"][1] > P["left_shoulder"][1]
+    assert P["mouth_left"][2] > P["left_ear"][2] + 0.03
+    assert 0 < P["left_eye_inner"][0] < P["left_eye"][0] < P["left_eye_outer"][0]
+    # hands beyond the wrists (T-pose: along +X), toes in front of the ankles and heels behind
+    assert P["left_index"][0] > P["left_thumb"][0] > P["left_wrist"][0] + 0.03
+    assert P["left_foot_index"][2] > P["left_ankle"][2] + 0.1 > P["left_heel"][2] + 0.1
+    assert P["left_heel"][1] < P["left_ankle"][1]
+
+
+def test_real_mediapipe_backend():
+    import os
+
+    from smartmocap.detect.mediapipe_backend import ENV_PYTHON, MediaPipePose, MediaPipeWorker, mediapipe_in_process
+
+    if mediapipe_in_process():
+        det = MediaPipePose()
+    elif os.environ.get(ENV_PYTHON):
+        det = MediaPipeWorker(os.environ[ENV_PYTHON])
+    else:
+        pytest.skip(f"mediapipe is not importable here and ${ENV_PYTHON} is not set (see docs/DETECT.md)")
+    try:
+        blank = np.full((240, 320, 3), 127, np.uint8)
+        people = det.detect(blank)
+        assert people == [] or all(p.shape == (33, 3) for p in people)
+        det.reset()
+    finally:
+        det.close()
