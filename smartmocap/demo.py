@@ -42,7 +42,8 @@ from typing import Any
 from smartmocap import __version__, config
 from smartmocap.errors import InputError
 
-OUTPUTS = ("demo_config.yaml", "scene", "fit", "pictures", "metrics.md", "metrics.json", "report.md", "report.html")
+OUTPUTS = ("demo_config.yaml", "scene", "fit", "pictures", "metrics.md", "metrics.json", "report.md", "report.html",
+           "viewer.html")
 """Everything the demo writes into its output folder (what ``overwrite`` removes)."""
 
 MIN_EVALUATED_FRAMES = 10
@@ -380,10 +381,17 @@ def render_pictures(out: Path, body_model, cfg: DemoConfig) -> dict[str, Any]:
         row = frames[len(frames) // 2] if frames else min(cfg.skip, T - 1)
         scene = scene_picture(pics_dir / "scene.png", est, matched, sizes, body_model, (ce, cg), row)
         bar.update(1)
+    import yaml
+
+    from smartmocap.viz.viewer import write_viewer
+
+    spec = (yaml.safe_load((out / "fit" / "config.yaml").read_text()) or {}).get("body_model", "standin")
+    write_viewer(out / "fit", out / "viewer.html", gt=out / "scene", body_model=str(spec), overwrite=True,
+                 title="smartmocap demo")
     return {"cameras": {n: [str(p.relative_to(out)) for p in ps] for n, ps in written.items()},
             "scene": str(scene.relative_to(out)), "scene_frame": int(est["frame_ids"][row]),
             "plot": None if plot is None else str(plot.relative_to(out)),
-            "frames": [int(est["frame_ids"][t]) for t in frames]}
+            "frames": [int(est["frame_ids"][t]) for t in frames], "viewer": "viewer.html"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -485,6 +493,9 @@ def build_report(plan: Plan, scene, summary: dict, ev: dict, pictures: dict, tim
               f"each in the ground frame of its own first evaluated frame (`smartmocap render scene {plan.out}/fit --gt "
               f"{plan.out}/scene` draws the whole clip as a video, and `smartmocap render overlay {plan.out}/fit` the "
               "overlays of every frame):", "", f"![3D scene]({pictures['scene']})", ""]
+    if pictures.get("viewer"):
+        L += [f"[Open the interactive 3D viewer]({pictures['viewer']}) (one self-contained page: play, frame slider, "
+              "orbit and zoom, camera frusta and truth toggles; `smartmocap view` writes it for any result).", ""]
     if pictures["plot"]:
         L += ["Root trajectory and camera centres, fit against truth:", "", f"![trajectories]({pictures['plot']})", ""]
     else:
@@ -496,7 +507,7 @@ def build_report(plan: Plan, scene, summary: dict, ev: dict, pictures: dict, tim
           "- `fit/`: result.npz, stages/, summary.json, config.yaml (the fit's resolved settings)",
           f"- `metrics.md`, `metrics.json`: the evaluation (`smartmocap evaluate {plan.out}/fit {plan.out}/scene` "
           "gives the same table)",
-          "- `pictures/`, `report.md`, `report.html`, `demo_config.yaml` (this demo's resolved settings)", ""]
+          "- `pictures/`, `viewer.html`, `report.md`, `report.html`, `demo_config.yaml` (this demo's resolved settings)", ""]
     return "\n".join(L)
 
 

@@ -73,6 +73,16 @@ def test_report_html_embeds_every_picture(demo):
     assert "![" not in text and "pictures/" not in text.split("<h2>Files</h2>")[0]  # embedded, not linked
 
 
+def test_the_report_links_the_viewer_page(demo):
+    from smartmocap.viz.viewer import read_viewer_data
+
+    assert (demo / "viewer.html").is_file()
+    assert "](viewer.html)" in (demo / "report.md").read_text()
+    assert 'href="viewer.html"' in (demo / "report.html").read_text()
+    data = read_viewer_data(demo / "viewer.html")
+    assert data is not None
+
+
 def test_pictures_show_the_mesh_where_the_truth_keypoints_are(demo):
     gt = load_result(demo / "scene" / "gt.npz")
     names = [str(n) for n in gt["camera_names"]]
