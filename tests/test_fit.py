@@ -287,3 +287,33 @@ def test_mvg_hold_keeps_static_cameras_through_a_phase():
         for name in ("rot6d_static", "center_static", "rot6d_moving", "center_moving"):
             moved = bool(getattr(toy.rig, name).abs().max() > 0)
             assert moved == (name not in frozen), (hold, name)
+
+
+def test_mvg_agreement_takes_the_median_camera():
+    from scipy.spatial.transform import Rotation
+
+    from smartmocap.fitting.init import MVG_AGREEMENT_DEG, mvg_agrees_with_views
+    from smartmocap.regressor.estimates import ViewEstimate
+
+    T, C = 6, 4
+    R_body_w = Rotation.from_rotvec([0.0, 0.0, 0.4]).as_matrix()
+    R_w2c = np.stack([Rotation.from_rotvec([0.3 * c, 1.0, 0.1 * c]).as_matrix() for c in range(C)])
+
+    def views(offsets_deg):
+        out = []
+        for c in range(C):
+            off = Rotation.from_rotvec([0.0, np.radians(offsets_deg[c]), 0.0]).as_matrix()
+            go = np.broadcast_to(off @ R_w2c[c] @ R_body_w, (T, 3, 3)).astype(np.float32)
+            out.append(ViewEstimate(global_orient_c=go, transl_c=np.zeros((T, 3), np.float32),
+                                    body_pose=np.zeros((T, 21, 3), np.float32), betas=np.zeros(10, np.float32),
+                                    up_c=np.zeros((T, 3), np.float32), conf=np.ones(T, np.float32), source="test"))
+        return out
+
+    geometry = np.broadcast_to(R_w2c[:, None], (C, T, 3, 3))
+    moving = np.zeros(C, bool)
+    ok, angle = mvg_agrees_with_views(views([0, 0, 0, 0]), geometry, moving)
+    assert ok and angle < 1e-3
+    ok, angle = mvg_agrees_with_views(views([0, 40, 0, 0]), geometry, moving)  # one bad view: the median keeps it
+    assert ok and angle < 1e-3
+    ok, angle = mvg_agrees_with_views(views([0, 40, -40, 40]), geometry, moving)  # most views disagree
+    assert not ok and angle > MVG_AGREEMENT_DEG

@@ -73,6 +73,11 @@ class InitConfig:
     """Keypoint-regressor weights (None: the shipped ones)."""
     use_pare: bool = True
     """Use PARE outputs from regressor/<camera>/ where present."""
+    mvg_trust_static: int = 3
+    """With this many static cameras or more, multi-view geometry is used without the views check
+    (``method`` auto): an over-determined reconstruction is checked by its own residuals, while
+    the regressor's body orientations on real detections can be 30-40 deg off. With fewer (two
+    static cameras, where a wrong reconstruction can still reproject well) the views must agree."""
     mvg_hold: Literal["none", "rotations", "poses"] = "none"
     """When the static cameras come from multi-view geometry (``method`` mvg, or auto where it
     agrees with the views): hold their ``rotations`` or whole ``poses`` fixed in the stages

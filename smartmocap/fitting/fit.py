@@ -515,7 +515,9 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
 
         agrees, angle = mvg_agrees_with_views(views, mv.R_w2c, moving) if mv.ok.all() else (False, float("nan"))
         extra["mvg_views_disagreement_deg"] = angle
-        if mv.ok.all() and (agrees or cfg.init.method == "mvg"):
+        trusted = static_seen >= cfg.init.mvg_trust_static
+        extra["mvg_trusted_without_views_check"] = bool(trusted)
+        if mv.ok.all() and (agrees or trusted or cfg.init.method == "mvg"):
             init = init_from_mvg(views, mv.R_w2c, mv.t_w2c, moving, body_model, pose_prior, data.fps)
             method = "mvg"
         else:  # geometry could not place every camera, or contradicts the views: the regressor places all
