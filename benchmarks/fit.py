@@ -178,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="skip the multi-view geometry peer")
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the fit config of the default variant")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise-model", default="gaussian", choices=["gaussian", "real"],
+                    help="synth's detection noise: the default gaussian or the one measured on real detections")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--md", type=Path, default=None)
@@ -201,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             for j, rig in enumerate(args.rigs):
                 scene = work / f"{set_name.replace(':', '_')}_{i}_{rig}"
                 make_scene(SynthConfig(out=str(scene), rig=rig, motion=str(clip), frames=args.frames,
-                                       seed=args.seed * 1000 + i * 10 + j, overwrite=True))
+                                       seed=args.seed * 1000 + i * 10 + j, overwrite=True, noise_model=args.noise_model))
                 gt = np.load(scene / "gt.npz")
                 T = len(gt["frame_ids"])
                 for var in args.variants:
@@ -224,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     res = {"config": {"data": [str(d) for d in args.data], "clips": args.clips, "frames": args.frames,
                       "rigs": args.rigs, "variants": args.variants, "config": str(args.config), "seed": args.seed,
+                      "noise_model": args.noise_model,
                       "clip_names": {k: [p.stem for p in v] for k, v in sets.items()}},
            "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}",
            "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,

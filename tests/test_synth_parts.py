@@ -304,3 +304,31 @@ def test_face_hidden_back_and_profile():
     assert not h[1, 0, [idx["left_ear"], idx["right_ear"]]].any()
     assert h[2, 0, idx["right_ear"]] and not h[2, 0, idx["left_ear"]] and not h[2, 0, idx["nose"]]  # profile
     assert not h[:, :, [names.index("left_hip")]].any()
+
+
+def test_real_noise_model_scales_with_the_body_and_has_limb_gross_errors():
+    from smartmocap.io.formats import get_format
+    from smartmocap.synth.noise import REAL_SIGMA_REL, NoiseConfig, detector_noise
+
+    fmt = get_format("BODY_25")
+    C, T, K = 2, 400, fmt.num_keypoints
+    rng = np.random.default_rng(0)
+    height = np.array([200.0, 800.0])  # px: a far and a near camera
+    ys = np.linspace(0.0, 1.0, K)
+    clean = np.zeros((C, T, K, 2))
+    clean[..., 0] = 500.0
+    clean[..., 1] = 100.0 + ys[None, None, :] * height[:, None, None]
+    in_view = np.ones((C, T, K), bool)
+    det = detector_noise(clean, in_view, NoiseConfig(model="real", drop=0.0, outliers=0.0), rng, names=fmt.names)
+    err = np.linalg.norm(det.kp2d_obs[..., :2] - clean, axis=-1) / height[:, None, None]  # body heights
+    nose, wrist = fmt.index("nose"), fmt.index("right_wrist")
+    med = np.median(err[..., nose])
+    assert 0.7 * 1.18 * REAL_SIGMA_REL < med < 1.5 * 1.18 * REAL_SIGMA_REL  # same relative size on both cameras
+    assert np.allclose(np.median(err[0, :, nose]), np.median(err[1, :, nose]), rtol=0.3)
+    assert not det.outlier[..., nose].any()  # the face has no gross errors
+    assert 0.2 < det.outlier[..., wrist].mean() < 0.45  # the wrists do (0.33)
+    assert np.percentile(err[..., wrist], 90) > 4 * np.percentile(err[..., nose], 90)
+    with pytest.raises(ValueError, match="names"):
+        detector_noise(clean, in_view, NoiseConfig(model="real"), rng)
+    with pytest.raises(ValueError, match="model"):
+        NoiseConfig(model="laplace").validate()

@@ -13,11 +13,21 @@ no nose or eyes on the back of a head, nor the far ear of a head seen in profile
   in a random direction from its true position, with a moderate confidence in [0.3, 0.7];
 - invisible or dropped keypoints are written as ``(0, 0, 0)``.
 
+``model="real"`` replaces the pixel noise by one measured on real detections (MediaPipe
+BlazePose on Pose2Sim's four-phone capture, against the triangulation through the calibrated
+cameras, ``benchmarks/real_pose2sim.py``): per-axis Gaussian noise proportional to the body's
+height in the image (:data:`REAL_SIGMA_REL`, scaled by ``REAL_CONF_REF / confidence``), and per
+body part a rate of gross errors (:data:`REAL_GROSS`: limb points mistaken for their neighbours or
+the other side) displaced by an exponential distance of the given mean, in body heights, with
+the detector's usual confidence (real gross errors are confident). Drops and 50-200 px outliers
+apply on top as in the default model.
+
 All randomness comes from the ``numpy.random.Generator`` passed in.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +36,41 @@ OUTLIER_PX = (50.0, 200.0)
 """Range of an outlier's displacement from the true position, pixels."""
 OUTLIER_CONF = (0.3, 0.7)
 """Range of an outlier's confidence."""
+
+
+REAL_SIGMA_REL = 0.0184
+"""Per-axis noise std of the ``real`` model, in body heights (a 2D median error of 2.17 % of the
+body's height, as measured)."""
+REAL_CONF_REF = 0.85
+"""Confidence at which the ``real`` model's noise is :data:`REAL_SIGMA_REL`."""
+REAL_GROSS: dict[str, tuple[float, float]] = {
+    "shoulder": (0.13, 0.13), "elbow": (0.30, 0.22), "wrist": (0.33, 0.27), "hand": (0.33, 0.27),
+    "pinky": (0.33, 0.29), "index": (0.33, 0.29), "thumb": (0.33, 0.28), "knee": (0.16, 0.15),
+    "ankle": (0.20, 0.20), "heel": (0.18, 0.20), "toe": (0.20, 0.21), "foot": (0.20, 0.22),
+}
+"""``real`` model: body-part name fragment -> (rate of gross errors, their mean distance in body
+heights); measured share of errors above 4x the median and their mean. Face, neck and hip points
+had none."""
+
+
+def gross_error_rates(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``(rate (K,), mean distance (K,))`` of the ``real`` model for keypoint ``names``."""
+    rate, dist = np.zeros(len(names)), np.zeros(len(names))
+    for k, n in enumerate(names):
+        for part, (r, d) in REAL_GROSS.items():
+            if part in n:
+                rate[k], dist[k] = r, d
+                break
+    return rate, dist
+
+
+def body_height_px(kp2d: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """Vertical extent ``(C, T)`` of the visible points of ``kp2d (C, T, K, 2)`` (0 where none)."""
+    y = np.where(visible, kp2d[..., 1], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no visible point
+        h = np.nanmax(y, -1) - np.nanmin(y, -1)
+    return np.nan_to_num(h, nan=0.0)
 
 
 @dataclass(frozen=True)
@@ -40,6 +85,9 @@ class NoiseConfig:
     """Probability that a visible, kept keypoint is an outlier (displaced 50-200 px)."""
     conf_min: float = 0.3
     """Lowest confidence of a detected keypoint."""
+    model: str = "gaussian"
+    """``gaussian``: ``noise_px / confidence``; ``real``: the noise measured on real detections
+    (module docstring; ``noise_px`` is then not used)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -51,6 +99,8 @@ class NoiseConfig:
                 raise ValueError(f"{name} must be a probability in [0, 1), got {v}")
         if not (0.0 < self.conf_min <= 1.0):
             raise ValueError(f"conf_min must be in (0, 1], got {self.conf_min}")
+        if self.model not in ("gaussian", "real"):
+            raise ValueError(f"model must be 'gaussian' or 'real', got {self.model!r}")
 
 
 @dataclass
@@ -83,8 +133,9 @@ def image_mask(kp2d: np.ndarray, depth: np.ndarray, image_size: np.ndarray) -> n
 
 
 def detector_noise(kp2d_clean: np.ndarray, in_view: np.ndarray, cfg: NoiseConfig,
-                   rng: np.random.Generator) -> Detections:
-    """Apply the noise model (module docstring). ``kp2d_clean (C, T, K, 2)``, ``in_view (C, T, K)``."""
+                   rng: np.random.Generator, names: tuple[str, ...] | None = None) -> Detections:
+    """Apply the noise model (module docstring). ``kp2d_clean (C, T, K, 2)``, ``in_view (C, T, K)``;
+    ``names`` (K,): the keypoint names, which the ``real`` model needs."""
     cfg.validate()
     shape = in_view.shape
     conf = cfg.conf_min + (1.0 - cfg.conf_min) * rng.beta(4.0, 1.3, size=shape)
@@ -97,8 +148,21 @@ def detector_noise(kp2d_clean: np.ndarray, in_view: np.ndarray, cfg: NoiseConfig
     out_conf = rng.uniform(OUTLIER_CONF[0], OUTLIER_CONF[1], size=shape)
 
     clean = np.where(np.isfinite(kp2d_clean), kp2d_clean, 0.0).astype(np.float64)
-    sigma = cfg.noise_px / conf
-    xy = clean + noise * sigma[..., None]
+    if cfg.model == "real":
+        if names is None or len(names) != shape[-1]:
+            raise ValueError("the real noise model needs the keypoint names")
+        H = body_height_px(clean, in_view)[..., None]  # (C, T, 1)
+        sigma = REAL_SIGMA_REL * REAL_CONF_REF * H / conf
+        rate, mean_d = gross_error_rates(tuple(names))
+        gross = kept & (rng.random(size=shape) < rate)
+        g_angle = rng.uniform(0.0, 2.0 * np.pi, size=shape)
+        g_radius = rng.exponential(1.0, size=shape) * mean_d * H
+        g_shift = np.stack([np.cos(g_angle), np.sin(g_angle)], -1) * g_radius[..., None]
+        xy = clean + noise * sigma[..., None] + np.where(gross[..., None], g_shift, 0.0)
+        outlier = outlier | gross
+    else:
+        sigma = cfg.noise_px / conf
+        xy = clean + noise * sigma[..., None]
     shift = np.stack([np.cos(angle), np.sin(angle)], -1) * radius[..., None]
     xy = np.where(outlier[..., None], clean + shift, xy)
     c = np.where(outlier, out_conf, conf)

@@ -71,6 +71,9 @@ class SynthConfig:
     """Frame rate of the scene (AMASS clips are resampled to it)."""
     noise_px: float = 2.0
     """Pixel noise std (per axis) of a confidence-1 keypoint; scaled by 1/confidence."""
+    noise_model: str = "gaussian"
+    """``gaussian`` (``noise_px / confidence``) or ``real``: the noise measured on real detections
+    (``synth/noise.py``: ~2.2 % of the body's image height, with gross errors of the limbs)."""
     drop: float = 0.02
     """Probability that a visible keypoint is dropped."""
     outliers: float = 0.01
@@ -119,7 +122,7 @@ def validate_config(cfg: SynthConfig) -> None:
     if cfg.rig == "static-ring" and int(cfg.num_cameras) < 1:
         raise InputError(None, f"num_cameras must be >= 1, got {cfg.num_cameras}")
     try:
-        NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers).validate()
+        NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers, model=cfg.noise_model).validate()
     except ValueError as e:
         raise InputError(None, str(e)) from None
     if cfg.motion is not None and not Path(cfg.motion).is_file():
@@ -275,8 +278,9 @@ def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
     in_view = image_mask(kp2d_clean, depth, rig.image_size) & ~face_hidden(kp3d_w, fmt.names, rig.centers_w)
     seen = seen_frames(in_view, has_counterpart)
     check_rig_sees_subject(seen, rig.names, cfg.rig)
-    noise_cfg = NoiseConfig(noise_px=float(cfg.noise_px), drop=float(cfg.drop), outliers=float(cfg.outliers))
-    det: Detections = detector_noise(kp2d_clean, in_view, noise_cfg, rng_noise)
+    noise_cfg = NoiseConfig(noise_px=float(cfg.noise_px), drop=float(cfg.drop), outliers=float(cfg.outliers),
+                            model=cfg.noise_model)
+    det: Detections = detector_noise(kp2d_clean, in_view, noise_cfg, rng_noise, names=fmt.names)
 
     distractor_obs = distractor_joints = distractor_motion = None
     if cfg.distractor:
@@ -284,7 +288,7 @@ def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
         distractor_joints, d_kp3d = _body_points(body_model, regressor, distractor_motion)
         d_uv, d_depth = _project(d_kp3d, rig)
         d_view = image_mask(d_uv, d_depth, rig.image_size) & ~face_hidden(d_kp3d, fmt.names, rig.centers_w)
-        distractor_obs = detector_noise(d_uv, d_view, noise_cfg, rng_dnoise).kp2d_obs
+        distractor_obs = detector_noise(d_uv, d_view, noise_cfg, rng_dnoise, names=fmt.names).kp2d_obs
 
     # Write the sequence folder.
     out = Path(cfg.out)
