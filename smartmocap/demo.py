@@ -381,12 +381,11 @@ def render_pictures(out: Path, body_model, cfg: DemoConfig) -> dict[str, Any]:
         row = frames[len(frames) // 2] if frames else min(cfg.skip, T - 1)
         scene = scene_picture(pics_dir / "scene.png", est, matched, sizes, body_model, (ce, cg), row)
         bar.update(1)
-    import yaml
-
+    from smartmocap.io.result_files import result_settings
     from smartmocap.viz.viewer import write_viewer
 
-    spec = (yaml.safe_load((out / "fit" / "config.yaml").read_text()) or {}).get("body_model", "standin")
-    write_viewer(out / "fit", out / "viewer.html", gt=out / "scene", body_model=str(spec), overwrite=True,
+    spec = result_settings(out / "fit" / "result.npz").get("body_model", "standin")
+    write_viewer(out / "fit", out / "viewer.html", gt=out / "scene", body_model=spec, overwrite=True,
                  title="smartmocap demo")
     return {"cameras": {n: [str(p.relative_to(out)) for p in ps] for n, ps in written.items()},
             "scene": str(scene.relative_to(out)), "scene_frame": int(est["frame_ids"][row]),

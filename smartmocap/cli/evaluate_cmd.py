@@ -98,68 +98,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------
 # Finding files
 # ---------------------------------------------------------------------------------------------
-def _result_file(path: str | Path) -> Path:
-    from smartmocap.errors import InputError
-
-    p = Path(path)
-    if p.is_dir():
-        p = p / "result.npz"
-    if not p.is_file():
-        raise InputError(p, "result file not found")
-    return p
-
-
-def _truth_file(path: str | Path) -> Path:
-    from smartmocap.errors import InputError
-
-    p = Path(path)
-    if p.is_dir():
-        p = p / "gt.npz"
-    if not p.is_file():
-        raise InputError(p, "truth file not found")
-    return p
-
-
-def fit_settings(result_path: Path) -> dict[str, Any]:
-    """``sequence`` and ``body_model`` of the fit that wrote ``result_path``: its config.yaml, the
-    absolute ``sequence`` of its summary.json as a fallback; {} when neither exists."""
-    import yaml
-
-    from smartmocap.errors import InputError
-
-    folder = result_path.parent
-    out: dict[str, Any] = {}
-    cfg_file = folder / "config.yaml"
-    if cfg_file.is_file():
-        try:
-            raw = yaml.safe_load(cfg_file.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise InputError(cfg_file, f"invalid YAML: {e}") from None
-        if not isinstance(raw, dict):
-            raise InputError(cfg_file, "not a mapping")
-        for key in ("sequence", "body_model"):
-            if raw.get(key):
-                out[key] = str(raw[key])
-    seq = out.get("sequence")
-    if seq is not None and not Path(seq).is_dir() and (folder / seq).is_dir():
-        out["sequence"] = str(folder / seq)
-    summary = folder / "summary.json"
-    if (seq is None or not Path(out["sequence"]).is_dir()) and summary.is_file():
-        try:
-            s = json.loads(summary.read_text()).get("sequence")
-        except (json.JSONDecodeError, AttributeError):
-            s = None
-        if s and Path(s).is_dir():
-            out["sequence"] = s
-    return out
-
-
 def find_pairs(root: str | Path) -> list[tuple[str, Path, Path]]:
     """``(name, result.npz, truth)`` for every result.npz under ``root`` (sorted; ``stages/``
     folders skipped). The truth is gt.npz beside the result, else gt.npz in the sequence folder of
-    the fit's config.yaml (:func:`fit_settings`). InputError when ``root`` has no result or a
+    the fit's config.yaml (``io.result_files.result_settings``). InputError when ``root`` has no result or a
     result has no truth."""
     from smartmocap.errors import InputError
+    from smartmocap.io.result_files import result_settings
 
     root = Path(root)
     if not root.is_dir():
@@ -171,7 +116,7 @@ def find_pairs(root: str | Path) -> list[tuple[str, Path, Path]]:
     for r in results:
         truth = r.parent / "gt.npz"
         if not truth.is_file():
-            seq = fit_settings(r).get("sequence")
+            seq = result_settings(r).get("sequence")
             truth = Path(seq) / "gt.npz" if seq else None
         if truth is None or not truth.is_file():
             raise InputError(r, "no truth found: no gt.npz beside it, and no gt.npz in the sequence folder "
@@ -425,6 +370,7 @@ def run(args: argparse.Namespace) -> int:
     from smartmocap import config
     from smartmocap.errors import InputError
     from smartmocap.eval import metrics as M
+    from smartmocap.io.result_files import result_file, result_settings, truth_file
     from smartmocap.io.results import load_result
 
     cfg: EvaluateConfig = config.resolve(args, implied={"result": args.result_arg, "truth": args.truth_arg})
@@ -433,7 +379,7 @@ def run(args: argparse.Namespace) -> int:
     models = _Models()
 
     def body_spec(result_path: Path) -> str:
-        return cfg.body_model or fit_settings(result_path).get("body_model") or "standin"
+        return cfg.body_model or result_settings(result_path).get("body_model") or "standin"
 
     if cfg.batch:
         # read and check everything before computing anything
@@ -448,7 +394,7 @@ def run(args: argparse.Namespace) -> int:
             evs.append((name, {"result": str(rp), "truth": str(tp), **ev}))
         text = render_batch(evs, cfg.format)
     elif cfg.truth:
-        rp, tp = _result_file(cfg.result), _truth_file(cfg.truth)
+        rp, tp = result_file(cfg.result), truth_file(cfg.truth)
         est, gt = load_result(rp), load_result(tp)
         gt = M.match_truth(est, gt, rp, tp)
         M.check_skip(cfg.skip, len(est["frame_ids"]), rp)
@@ -458,9 +404,9 @@ def run(args: argparse.Namespace) -> int:
         from smartmocap.io.formats import format_for_count, get_format
         from smartmocap.io.sequence import load_sequence
 
-        rp = _result_file(cfg.result)
+        rp = result_file(cfg.result)
         est = load_result(rp)
-        settings = fit_settings(rp)
+        settings = result_settings(rp)
         seq_path = cfg.sequence or settings.get("sequence")
         if cfg.sequence and not Path(cfg.sequence).is_dir():
             raise InputError(cfg.sequence, "sequence folder not found")

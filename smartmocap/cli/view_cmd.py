@@ -75,15 +75,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from smartmocap import config
-    from smartmocap.cli.evaluate_cmd import fit_settings
     from smartmocap.errors import InputError
-    from smartmocap.viz.viewer import LARGE_FILE_MB, result_file, write_viewer
+    from smartmocap.io.result_files import result_file, result_settings
+    from smartmocap.viz.viewer import LARGE_FILE_MB, write_viewer
 
     if getattr(args, "config_field:mesh", None) is not None and getattr(args, "config_field:mesh_skeleton", None) is not None:
         raise InputError(None, "--mesh and --skeleton exclude each other")
     cfg: ViewConfig = config.resolve(args, implied={"result": args.result_arg})
     rp = result_file(cfg.result)
-    body_model = cfg.body_model or fit_settings(rp).get("body_model") or "standin"
+    body_model = cfg.body_model or result_settings(rp).get("body_model") or "standin"
     s = write_viewer(rp, cfg.out, gt=cfg.gt, every=cfg.every, mesh=cfg.mesh, body_model=body_model,
                      align=cfg.align, overwrite=cfg.overwrite, title=cfg.title)
     mb = s.bytes / 1e6

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from smartmocap.errors import InputError
+from smartmocap.io.result_files import result_file, result_settings
 
 FORMAT_NAMES = ("bvh", "amass", "obj", "ply", "glb", "cameras-json")
 
@@ -76,51 +77,6 @@ class ExportConfig:
 # ---------------------------------------------------------------------------------------------
 # The result and its folder
 # ---------------------------------------------------------------------------------------------
-def find_result(path: str | Path) -> Path:
-    """The ``.npz`` of ``path``: the file itself, or a folder's ``result.npz``, else its ``gt.npz``."""
-    p = Path(path)
-    if p.is_dir():
-        for name in ("result.npz", "gt.npz"):
-            if (p / name).is_file():
-                return p / name
-        raise InputError(p, "no result.npz (fit) or gt.npz (synthetic scene) in this folder")
-    if not p.is_file():
-        raise InputError(p, "result file or folder not found")
-    if p.suffix.lower() != ".npz":
-        raise InputError(p, "expected a result .npz file, or a fit or synthetic scene folder holding one")
-    return p
-
-
-def folder_settings(result_path: Path) -> dict[str, str]:
-    """``body_model`` and ``sequence`` from the result's folder: a fit's ``config.yaml``, a scene's
-    ``synth_config.yaml`` (the scene folder being the sequence); missing keys are left out."""
-    import yaml
-
-    folder = result_path.parent
-    out: dict[str, str] = {}
-    for name in ("config.yaml", "synth_config.yaml"):
-        f = folder / name
-        if not f.is_file():
-            continue
-        try:
-            raw = yaml.safe_load(f.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise InputError(f, f"invalid YAML: {e}") from None
-        if not isinstance(raw, dict):
-            raise InputError(f, "not a mapping")
-        if raw.get("body_model") and "body_model" not in out:
-            out["body_model"] = str(raw["body_model"])
-        seq = raw.get("sequence") if name == "config.yaml" else None
-        if seq and "sequence" not in out:
-            seq_p = Path(str(seq))
-            if not seq_p.is_dir() and (folder / seq_p).is_dir():
-                seq_p = folder / seq_p
-            out["sequence"] = str(seq_p)
-    if "sequence" not in out and (folder / "cameras.yaml").is_file():
-        out["sequence"] = str(folder)
-    return out
-
-
 def parse_frames(spec: str | None, frame_ids: np.ndarray, path: Path) -> np.ndarray:
     """Rows of the frame axis whose id is in ``spec`` (``A:B``, ``A:``, ``:B`` or ``A``) -> (N,) int."""
     rows = np.arange(len(frame_ids))
@@ -267,10 +223,10 @@ def load_source(cfg: ExportConfig) -> ExportSource:
     """Find and read the result, select its frames, pick the body model and sequence (before any work)."""
     from smartmocap.io.results import load_result
 
-    path = find_result(cfg.result)
+    path = result_file(cfg.result, scene_truth=True)
     result = load_result(path)
     rows = parse_frames(cfg.frames, result["frame_ids"], path)[:: cfg.every]
-    settings = folder_settings(path)
+    settings = result_settings(path)
     seq = cfg.sequence or settings.get("sequence")
     if cfg.sequence and not Path(cfg.sequence).is_dir():
         raise InputError(cfg.sequence, "sequence folder not found")

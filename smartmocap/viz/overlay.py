@@ -14,7 +14,7 @@ sequence and the body model) or any result.npz-schema file, e.g. a synthetic sce
 file's ``image_size``, else ``2 * principal point + 1``. Cameras run in parallel processes
 (``workers``); one frame is :func:`overlay_frame`, a pure function.
 
-Helpers shared with ``viz/scene3d.py``: :func:`find_result`, :func:`load_context`,
+Helpers shared with ``viz/scene3d.py``: :func:`load_context`,
 :func:`parse_frames`, :func:`body_vertices`, :func:`check_outputs`, :class:`VideoOut`.
 """
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from smartmocap.errors import InputError
 from smartmocap.io.formats import KeypointFormat, format_for_count, get_format
+from smartmocap.io.result_files import result_file, result_settings
 from smartmocap.viz import raster
 from smartmocap.viz.demo_pictures import CANVAS_RGB, MESH_RGB, REPROJECTED_RGB
 from smartmocap.viz.render import draw_keypoints
@@ -85,18 +86,6 @@ class OverlayConfig:
 # ---------------------------------------------------------------------------------------------
 # Inputs
 # ---------------------------------------------------------------------------------------------
-def find_result(path: str | Path) -> Path:
-    """The result file of ``path`` (a folder holding result.npz, or a file); InputError naming it."""
-    p = Path(path)
-    if p.is_dir():
-        if not (p / "result.npz").is_file():
-            raise InputError(p, "no result.npz in this folder (give a fit folder or a result.npz-schema file)")
-        return p / "result.npz"
-    if not p.is_file():
-        raise InputError(p, "result not found (give a fit folder or a result.npz-schema file)")
-    return p
-
-
 @dataclass
 class ResultContext:
     """A result and what drawing it needs."""
@@ -139,36 +128,17 @@ class ResultContext:
         return axis[pos]
 
 
-def _scene_settings(folder: Path) -> dict[str, str]:
-    """``sequence`` and ``body_model`` of a synthetic scene folder (synth_config.yaml), {} when none."""
-    import yaml
-
-    out: dict[str, str] = {}
-    if (folder / "cameras.yaml").is_file():
-        out["sequence"] = str(folder)
-    cfg = folder / "synth_config.yaml"
-    if cfg.is_file():
-        try:
-            raw = yaml.safe_load(cfg.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise InputError(cfg, f"invalid YAML: {e}") from None
-        if isinstance(raw, dict) and raw.get("body_model"):
-            out["body_model"] = str(raw["body_model"])
-    return out
-
-
 def load_context(result_path: str | Path, sequence: str | Path | None = None, body_model: str | None = None
                  ) -> ResultContext:
     """Load ``result_path`` (a result file) and find its sequence folder, body model, image sizes,
     distortion and keypoint format; InputError naming the bad file."""
-    from smartmocap.cli.evaluate_cmd import fit_settings
     from smartmocap.io.cameras_yaml import read_cameras_yaml
     from smartmocap.io.results import load_result
 
     path = Path(result_path)
     result = load_result(path)
     names = [str(n) for n in np.asarray(result["camera_names"]).tolist()]
-    found = {**_scene_settings(path.parent), **fit_settings(path)}
+    found = result_settings(path)
     seq = Path(sequence) if sequence is not None else (Path(found["sequence"]) if "sequence" in found else None)
     if sequence is not None and not (seq / "cameras.yaml").is_file():
         raise InputError(seq, "no cameras.yaml in this sequence folder")
@@ -541,7 +511,7 @@ def plan_overlay(cfg: OverlayConfig) -> OverlayPlan:
         raise InputError(None, f"workers must be >= 0, got {cfg.workers}")
     if not (cfg.video or cfg.png):
         raise InputError(None, "nothing to write: both video and png are off")
-    ctx = load_context(find_result(cfg.result), cfg.sequence, cfg.body_model)
+    ctx = load_context(result_file(cfg.result), cfg.sequence, cfg.body_model)
     unknown = [n for n in cfg.cameras if n not in ctx.names]
     if unknown:
         raise InputError(ctx.path, f"camera(s) {unknown} not in the result (its cameras: {ctx.names})")

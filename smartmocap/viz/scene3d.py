@@ -29,14 +29,13 @@ import cv2
 import numpy as np
 
 from smartmocap.errors import InputError
+from smartmocap.io.result_files import result_file, result_settings, truth_file
 from smartmocap.viz import raster
 from smartmocap.viz.demo_pictures import MESH_RGB
 from smartmocap.viz.overlay import (
     VideoOut,
-    _scene_settings,
     body_vertices,
     check_outputs,
-    find_result,
     load_context,
     output_folder,
     parse_frames,
@@ -454,15 +453,6 @@ def scene_frame(actors: Sequence[Actor], i: int, faces: np.ndarray | None, K: np
 # ---------------------------------------------------------------------------------------------
 # The command
 # ---------------------------------------------------------------------------------------------
-def _truth_file(path: str | Path) -> Path:
-    p = Path(path)
-    if p.is_dir():
-        p = p / "gt.npz"
-    if not p.is_file():
-        raise InputError(p, "truth file not found (give a gt.npz, a scene folder holding one, or a result.npz-schema file)")
-    return p
-
-
 @dataclass
 class ScenePlan:
     """A checked scene run (nothing written yet)."""
@@ -491,13 +481,13 @@ def plan_scene(cfg: SceneConfig) -> ScenePlan:
         raise InputError(None, f"frustum_depth must be >= 0, got {cfg.frustum_depth}")
     if not (cfg.video or cfg.png):
         raise InputError(None, "nothing to write: both video and png are off")
-    ctx = load_context(find_result(cfg.result), None, cfg.body_model)
+    ctx = load_context(result_file(cfg.result), None, cfg.body_model)
     rows = parse_frames(cfg.frames, len(ctx.result["frame_ids"]), cfg.every)
     truth, tbm = None, None
     if cfg.gt:
-        tp = _truth_file(cfg.gt)
+        tp = truth_file(cfg.gt)
         truth = match_truth(ctx.result, load_result(tp), ctx.path, tp)
-        tbm = _scene_settings(tp.parent).get("body_model") or ctx.body_model
+        tbm = result_settings(tp).get("body_model") or ctx.body_model
     out = output_folder(cfg.out, ctx.path, "scene")
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")

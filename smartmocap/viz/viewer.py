@@ -294,26 +294,6 @@ class ViewerSummary:
     truth: bool
 
 
-def result_file(path: str | Path) -> Path:
-    """``path`` itself, or ``path/result.npz`` for a folder; InputError when absent."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "result.npz"
-    if not p.is_file():
-        raise InputError(p, "result file not found")
-    return p
-
-
-def truth_file(path: str | Path) -> Path:
-    """``path`` itself, or ``path/gt.npz`` for a folder; InputError when absent."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "gt.npz"
-    if not p.is_file():
-        raise InputError(p, "truth file not found")
-    return p
-
-
 def _mesh_of(res: dict, path: Path, body_model, name: str) -> np.ndarray:
     V = body_model.num_vertices
     v = res.get("vertices")
@@ -334,6 +314,7 @@ def write_viewer(result: str | Path, out: str | Path | None = None, *, gt: str |
     (module docstring). ``mesh``: the posed mesh of ``body_model`` (else skeletons only).
     Every input is checked, and ``out`` must not exist unless ``overwrite``, before any work;
     problems raise :class:`InputError` naming the file."""
+    from smartmocap.io.result_files import result_file, truth_file
     from smartmocap.io.results import load_result
 
     every = int(every)
