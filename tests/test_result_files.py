@@ -48,5 +48,5 @@ def test_settings_of_a_fit_and_of_a_scene(tmp_path, monkeypatch):
     (scene / "synth_config.yaml").write_text(yaml.safe_dump({"body_model": "standin"}))
     assert result_settings(scene / "gt.npz") == {"sequence": str(scene), "body_model": "standin"}
     (scene / "synth_config.yaml").write_text("- a list\n")
-    with pytest.raises(InputError, match="not a mapping"):
+    with pytest.raises(InputError, match="must be a mapping"):
         result_settings(scene / "gt.npz")

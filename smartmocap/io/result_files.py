@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from smartmocap.config import read_yaml
 from smartmocap.errors import InputError
 
 
@@ -47,18 +48,6 @@ def truth_file(path: str | Path) -> Path:
     return p
 
 
-def _yaml_mapping(path: Path) -> dict:
-    import yaml
-
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise InputError(path, f"invalid YAML: {e}") from None
-    if not isinstance(raw, dict):
-        raise InputError(path, "not a mapping")
-    return raw
-
-
 def result_settings(result_path: str | Path) -> dict[str, str]:
     """``sequence`` and ``body_model`` of the fit or scene that wrote ``result_path`` (module
     docstring); keys that cannot be found are left out."""
@@ -66,7 +55,7 @@ def result_settings(result_path: str | Path) -> dict[str, str]:
     out: dict[str, str] = {}
     fit_cfg = folder / "config.yaml"
     if fit_cfg.is_file():
-        raw = _yaml_mapping(fit_cfg)
+        raw = read_yaml(fit_cfg)
         if raw.get("body_model"):
             out["body_model"] = str(raw["body_model"])
         seq = raw.get("sequence")
@@ -83,7 +72,7 @@ def result_settings(result_path: str | Path) -> dict[str, str]:
             out["sequence"] = str(s)
     scene_cfg = folder / "synth_config.yaml"
     if scene_cfg.is_file() and "body_model" not in out:
-        raw = _yaml_mapping(scene_cfg)
+        raw = read_yaml(scene_cfg)
         if raw.get("body_model"):
             out["body_model"] = str(raw["body_model"])
     if "sequence" not in out and (folder / "cameras.yaml").is_file():
