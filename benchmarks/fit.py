@@ -9,7 +9,8 @@ would otherwise use (multi-view structure from motion on the keypoints + triangu
 Clips: per ``--data`` folder its held-out clips (the shipped motion prior's split: the TEST
 split where the folder has one, e.g. Bandai-Namco dataset-2 takes 001-003, else the validation
 split), ``--clips`` of them, a seeded sample. Each clip becomes one scene per rig (``smartmocap
-synth``, default noise, BODY_25). Variants: ``default`` (the config), ``known`` (the same with the
+synth``, ``--noise-model`` noise (default: synth's, the real model), BODY_25).
+Variants: ``default`` (the config), ``known`` (the same with the
 true cameras written into cameras.yaml and ``--known-cameras``: the oracle), ``no_prior``
 (``w_motion = 0`` in every phase), ``authors`` (``configs/fit/authors.yaml``; slow). The peer
 (``mvg``) runs where two or more cameras are static: ``fitting/mvg.py`` relative cameras and
@@ -178,8 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-peer", action="store_true", help="skip the multi-view geometry peer")
     ap.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="the fit config of the default variant")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--noise-model", default="gaussian", choices=["gaussian", "real"],
-                    help="synth's detection noise: the default gaussian or the one measured on real detections")
+    ap.add_argument("--noise-model", default="real", choices=["gaussian", "real"],
+                    help="synth's detection noise: real (measured on MediaPipe detections, synth's default) or the older gaussian")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--md", type=Path, default=None)

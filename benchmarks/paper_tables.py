@@ -30,7 +30,8 @@ frames skipped, MCPE / MCOE over the static cameras only as in the paper's Table
   keypoints, its W-MPJPE is over the BODY_25 keypoints). Seconds per frame: wall time of the fit /
   frames fitted.
 - **Robustness**: one rig per ``--robust-rigs`` entry (default ``phones``), all cameras; one factor
-  at a time varied from the scene defaults: pixel noise 0-16 px, dropped joints 0-40 %, outlier
+  at a time varied from the scene defaults: the noise model (real, the default, against the
+  gaussian model of earlier tables), gaussian pixel noise 0-16 px, dropped joints 0-40 %, outlier
   rate 0-10 %, a distractor person. The scenes of one clip share motion and cameras (the
   synthesizer's independent random streams), so only the varied factor changes.
 
@@ -102,11 +103,12 @@ VARIANT_LABEL = {"default": "default", "known": "oracle (known cameras)", "no_pr
                  "authors": "authors' schedule", "peer": "mvg peer (SfM + triangulation)"}
 
 _SYNTH_DEFAULTS = SynthConfig(out="")
-DEFAULT_NOISE = {"noise_px": float(_SYNTH_DEFAULTS.noise_px), "drop": float(_SYNTH_DEFAULTS.drop),
+DEFAULT_NOISE = {"noise_model": str(_SYNTH_DEFAULTS.noise_model), "noise_px": float(_SYNTH_DEFAULTS.noise_px),
+                 "drop": float(_SYNTH_DEFAULTS.drop),
                  "outliers": float(_SYNTH_DEFAULTS.outliers), "distractor": bool(_SYNTH_DEFAULTS.distractor)}
-SWEEP = {"noise_px": (0.0, 2.0, 4.0, 8.0, 12.0, 16.0), "drop": (0.0, 0.1, 0.2, 0.4),
+SWEEP = {"noise_model": ("gaussian", "real"), "noise_px": (0.0, 2.0, 4.0, 8.0, 12.0, 16.0), "drop": (0.0, 0.1, 0.2, 0.4),
          "outliers": (0.0, 0.02, 0.05, 0.1), "distractor": (False, True)}
-FACTOR_LABEL = {"noise_px": "pixel noise", "drop": "dropped joints", "outliers": "outlier rate",
+FACTOR_LABEL = {"noise_model": "noise model", "noise_px": "gaussian pixel noise", "drop": "dropped joints", "outliers": "outlier rate",
                 "distractor": "distractor person"}
 RIG_SEED = {"rich": 1, "phones": 2, "drones": 3, "mono-static": 4, "mono-moving": 5, "static-ring": 6}
 
@@ -142,6 +144,7 @@ class Scene:
     rig: str
     frames: int
     seed: int
+    noise_model: str = DEFAULT_NOISE["noise_model"]
     noise_px: float = DEFAULT_NOISE["noise_px"]
     drop: float = DEFAULT_NOISE["drop"]
     outliers: float = DEFAULT_NOISE["outliers"]
@@ -149,12 +152,13 @@ class Scene:
 
     @property
     def name(self) -> str:
-        return (f"{self.index:02d}_{Path(self.clip).stem}_{self.rig}_f{self.frames}_n{self.noise_px:g}"
+        return (f"{self.index:02d}_{Path(self.clip).stem}_{self.rig}_f{self.frames}_{self.noise_model}"
+                f"{f'_n{self.noise_px:g}' if self.noise_model == 'gaussian' else ''}"
                 f"_d{self.drop:g}_o{self.outliers:g}{'_distractor' if self.distractor else ''}")
 
     def synth_config(self, out: Path) -> SynthConfig:
         return SynthConfig(out=str(out), rig=self.rig, motion=self.clip, frames=self.frames, seed=self.seed,
-                           noise_px=self.noise_px, drop=self.drop, outliers=self.outliers,
+                           noise_model=self.noise_model, noise_px=self.noise_px, drop=self.drop, outliers=self.outliers,
                            distractor=self.distractor, overwrite=True)
 
 
@@ -233,6 +237,8 @@ def plan(sets: dict[str, list[Path]], args) -> tuple[list[Job], dict]:
             for factor, levels in SWEEP.items():
                 for level in levels:
                     noise = {factor: level}
+                    if factor == "noise_px":  # the pixel-noise sweep is of the gaussian model
+                        noise["noise_model"] = "gaussian"
                     rows.append((factor, level, [add(Job(scene(i, rig, **noise), "default")) for i in range(len(clips))]))
             layout["robustness"][rig] = rows
     # the slow authors' fits last, so everything else is there first
@@ -482,6 +488,8 @@ def _level(factor: str, level) -> str:
         return "on" if level else "off"
     if factor == "noise_px":
         return f"{level:g} px"
+    if factor == "noise_model":
+        return str(level)
     return f"{100 * level:g} %"
 
 
@@ -492,9 +500,11 @@ def table_robust(layout, results) -> tuple[list[str], list[dict], list[str]]:
     for factor, level, jobs in layout:
         a = aggregate(jobs, results)
         if factor == "baseline":
-            lab = ("defaults", ", ".join(f"{FACTOR_LABEL[f]} {_level(f, v)}" for f, v in DEFAULT_NOISE.items()))
+            lab = ("defaults", ", ".join(f"{FACTOR_LABEL[f]} {_level(f, v)}" for f, v in DEFAULT_NOISE.items()
+                                         if not (f == "noise_px" and DEFAULT_NOISE["noise_model"] != "gaussian")))
         else:
-            lab = (FACTOR_LABEL[factor], _level(factor, level) + (" (default)" if level == DEFAULT_NOISE[factor] else ""))
+            is_default = level == DEFAULT_NOISE[factor] and (factor != "noise_px" or DEFAULT_NOISE["noise_model"] == "gaussian")
+            lab = (FACTOR_LABEL[factor], _level(factor, level) + (" (default)" if is_default else ""))
             by_factor.setdefault(factor, []).append((level, a))
         lines.append(_row([lab[0], lab[1] + _clips_note(a)] + metric_cells(a) + [_moving(a), _num(a["s_per_frame"], 2)]))
         rows.append({"factor": factor, "level": level, **a})
@@ -542,7 +552,7 @@ def markdown(res: dict, layout: dict, results: dict, args) -> tuple[str, dict]:
     L += [f"Machine: {res['machine']}. Commit `{res['commit']}`. {res['fits']} fits in "
           f"{res['runtime_s'] / 60:.1f} min ({res['date']}).", "", "```", res["command"], "```", "",
           "Scenes: `smartmocap synth` (BODY_25, " + f"{cfg['frames']} frames, "
-          + f"default detections: {DEFAULT_NOISE['noise_px']:g} px noise, {100 * DEFAULT_NOISE['drop']:g} % dropped, "
+          + f"default detections: the {DEFAULT_NOISE['noise_model']} noise model, {100 * DEFAULT_NOISE['drop']:g} % dropped, "
           f"{100 * DEFAULT_NOISE['outliers']:g} % outliers, no distractor) of held-out Bandai-Namco clips, "
           "one scene per clip and rig: " + "; ".join(f"{k}: {', '.join(v)}" for k, v in cfg["clip_names"].items())
           + ". Body model: the stand-in. Fits: `smartmocap/fitting/default.yaml` unless the row says otherwise. "

@@ -10,8 +10,9 @@ Clips: per ``--data`` folder, its held-out clips under the split the weights wer
 (e.g. Bandai-Namco dataset-2 takes 001-003) when the folder has one, else its validation split
 (dataset-1's held-out clips); ``--clips`` of them, a seeded sample. Each clip is made into one
 scene per rig (``--frames`` frames at 30 fps, ``smartmocap synth``'s BODY_25 detections), under
-three detection conditions: ``default`` (synth's defaults: 2 px, 2 % drops, 1 % outliers),
-``noise_x2`` (4 px) and ``drop_30`` (30 % of the keypoints dropped).
+four detection conditions: ``default`` (synth's defaults: the ``real`` noise model measured on
+MediaPipe detections, 2 % drops, 1 % outliers), ``gaussian`` (the earlier default, 2 px at
+confidence 1), ``gaussian_x2`` (4 px) and ``drop_30`` (the real model, 30 % of the keypoints dropped).
 
 Per view and frame with an estimate (``smartmocap/regressor/evaluate.py``): PA-MPJPE and
 root-relative MPJPE (cm, 22 joints), root orientation error in the camera frame (deg), up-vector
@@ -48,7 +49,8 @@ from smartmocap.synth.scene import SynthConfig, make_scene
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "smartmocap" / "assets" / "keypoint_regressor.pt"
 RIGS = ("rich", "phones", "drones", "mono-static", "mono-moving")
-CONDITIONS = {"default": {}, "noise_x2": {"noise_px": 4.0}, "drop_30": {"drop": 0.3}}
+CONDITIONS = {"default": {}, "gaussian": {"noise_model": "gaussian", "noise_px": 2.0},
+              "gaussian_x2": {"noise_model": "gaussian", "noise_px": 4.0}, "drop_30": {"drop": 0.3}}
 TARGETS = {"pa_mpjpe_cm": 6.0, "up_deg": 5.0, "orient_deg": 10.0, "depth_pct": 10.0}
 
 

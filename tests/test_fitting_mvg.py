@@ -87,8 +87,10 @@ def _moving_errors(sc: Scene, res: MvgResult, c: int) -> tuple[np.ndarray, np.nd
 def scenes(tmp_path_factory):
     root = tmp_path_factory.mktemp("mvg")
     out = {}
+    # precision at a known pixel noise (the gaussian model, 2 px at confidence 1); the noise of
+    # real detectors (synth's default) is the "rich-real" scene of test_real_detector_noise
     for rig, frames, seed in (("rich", 60, 3), ("static-ring", 60, 4), ("phones", 80, 5)):
-        make_scene(SynthConfig(out=str(root / rig), rig=rig, frames=frames, seed=seed))
+        make_scene(SynthConfig(out=str(root / rig), rig=rig, frames=frames, seed=seed, noise_model="gaussian"))
         out[rig] = Scene(root / rig)
     return out
 
@@ -343,3 +345,19 @@ def test_several_initial_pairs_are_tried_and_the_best_is_kept(scenes):
     assert tuple(best["pair"]) == res.info["initial_pair"]
     one = sc.run(keypoint_format=sc.seq.keypoint_format, init_pairs=1)
     assert len(one.info["initial_pairs_tried"]) == 1
+
+
+def test_real_detector_noise(tmp_path):
+    """The noise of real detectors (synth's default: 2.2 % of the body's image height and gross
+    errors on a third of some limb points) still gives the rich rig's static cameras, only less
+    precisely than at 2 px: measured 2.6 deg median / 3.1 deg worst relative rotation."""
+    make_scene(SynthConfig(out=str(tmp_path), rig="rich", frames=60, seed=3))
+    sc = Scene(tmp_path)
+    assert sc.seq.kp2d_obs.shape[0] == 8
+    res = sc.run(keypoint_format=sc.seq.keypoint_format)
+    assert res.ok[~sc.moving].all()
+    err = _static_errors(sc, res)
+    assert np.median(err["rel_deg"]) < 5.0 and err["rel_deg"].max() < 8.0, err["rel_deg"]
+    assert err["centre_pct"].max() < 10.0, err["centre_pct"]
+    # residuals at the real noise level, far above the gaussian scenes' < 4 px
+    assert (res.reprojection_px[~sc.moving] > 4.0).all() and (res.reprojection_px[~sc.moving] < 40.0).all()

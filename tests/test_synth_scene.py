@@ -50,7 +50,7 @@ def noisy_scenes(tmp_path_factory):
     root = tmp_path_factory.mktemp("noisy")
     out = {}
     for rig in RIGS:
-        cfg = SynthConfig(out=str(root / rig), rig=rig, frames=FRAMES, noise_px=1.5, drop=0.05, outliers=0.02, seed=7)
+        cfg = SynthConfig(out=str(root / rig), rig=rig, frames=FRAMES, noise_model="gaussian", noise_px=1.5, drop=0.05, outliers=0.02, seed=7)
         make_scene(cfg)
         out[rig] = root / rig
     return out
@@ -104,7 +104,8 @@ def test_truth_projects_onto_detections_within_noise(noisy_scenes, rig):
 
 @pytest.mark.parametrize("rig", RIGS)
 def test_noise_zero_is_exact(tmp_path, noisy_scenes, rig):
-    make_scene(SynthConfig(out=str(tmp_path), rig=rig, frames=FRAMES, noise_px=0.0, drop=0.0, outliers=0.0, seed=7))
+    make_scene(SynthConfig(out=str(tmp_path), rig=rig, frames=FRAMES, noise_model="gaussian", noise_px=0.0, drop=0.0,
+                           outliers=0.0, seed=7))
     gt = load_result(tmp_path / "gt.npz")
     uv, _ = _project_truth(gt)
     obs = _files_obs(tmp_path, gt)
@@ -146,7 +147,7 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path):
 
 def test_distractor_never_replaces_the_subject(tmp_path):
     make_scene(SynthConfig(out=str(tmp_path), rig="static-ring", frames=FRAMES, seed=1, distractor=True,
-                           noise_px=0.0, drop=0.0, outliers=0.0))
+                           noise_model="gaussian", noise_px=0.0, drop=0.0, outliers=0.0))
     gt = load_result(tmp_path / "gt.npz")
     with np.load(tmp_path / "gt.npz") as z:
         d_joints, vis = z["distractor_joints"], z["visible"]
@@ -280,9 +281,10 @@ def test_cli_config_file_and_set(tmp_path, capsys):
     messages name config fields, not flags."""
     first, second, third = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     assert main(["synth", "--rig", "mono-static", "--out", str(first), "--frames", "4", "--seed", "3",
-                 "--set", "noise_px=0.5"]) == 0
+                 "--noise-model", "gaussian", "--set", "noise_px=0.5"]) == 0
     cfg = yaml.safe_load((first / "synth_config.yaml").read_text())
-    assert (cfg["rig"], cfg["frames"], cfg["seed"], cfg["noise_px"]) == ("mono-static", 4, 3, 0.5)
+    assert (cfg["rig"], cfg["frames"], cfg["seed"], cfg["noise_model"], cfg["noise_px"]) == ("mono-static", 4, 3, "gaussian",
+                                                                                              0.5)
     assert cfg["_scene"]["cameras"][0]["name"] == "cam1" and cfg["_scene"]["motion_source"] == "builtin"
     # the same settings from the written config: the same scene
     assert main(["synth", "--config", str(first / "synth_config.yaml"), "--out", str(second)]) == 0
@@ -301,13 +303,22 @@ def test_cli_config_file_and_set(tmp_path, capsys):
         main(["synth", "--help-config"])
     assert e.value.code == 0
     listing = capsys.readouterr().out
-    assert "noise_px (float; default 2.0)" in listing and "Pixel noise std" in listing
+    assert "noise_px (float; default 2.0)" in listing and "pixel noise std" in listing
+    assert "noise_model ('real' | 'gaussian'; default real)" in listing
+    # the gaussian model's pixel noise under the (default) real model is an error, not ignored
+    assert main(["synth", "--rig", "phones", "--out", str(tmp_path / "d"), "--noise-px", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "noise_px=5 is used by the gaussian noise model only" in err and "noise_model" in err
+    assert not (tmp_path / "d").exists()
 
 
 def test_library_messages_name_config_fields():
     for kw, message in [({"frames": 0}, "frames must be >= 1"), ({"fps": -1.0}, "fps must be positive"),
                         ({"rig": "static-ring", "num_cameras": 0}, "num_cameras must be >= 1"),
-                        ({"noise_px": -1.0}, "noise_px must be >= 0")]:
+                        ({"noise_px": -1.0}, "noise_px must be >= 0"),
+                        ({"noise_model": "gaussian", "noise_px": -1.0}, "noise_px must be >= 0"),
+                        ({"noise_px": 4.0}, "noise_px=4 is used by the gaussian noise model only"),
+                        ({"noise_model": "laplace"}, "model must be 'gaussian' or 'real'")]:
         with pytest.raises(InputError, match=message) as e:
             scene_mod.validate_config(SynthConfig(out="unused", **kw))
         assert "--" not in str(e.value)

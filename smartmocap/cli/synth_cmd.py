@@ -13,13 +13,17 @@ Rigs: static-ring (N static, --cameras), rich (7 static + 1 moving), phones (2 s
 along walls), drones (one hovering with drift, one orbiting from above), mono-static,
 mono-moving (a handheld camera following the subject).
 
-Detections: Gaussian pixel noise of std --noise-px / confidence, dropped keypoints (--drop),
-outliers 50-200 px off (--outliers), keypoints behind the camera or off the image removed,
-optionally a second person (--distractor). The same command gives byte-identical files.
+Detections: by default (--noise-model real) the noise measured on real detections (MediaPipe on
+Pose2Sim's four-phone capture): about 2.2 % of the body's image height per point, and gross errors
+on the limbs. --noise-model gaussian gives the old, far cleaner model: pixel noise of std
+--noise-px / confidence. Both: dropped keypoints (--drop), outliers 50-200 px off (--outliers),
+keypoints behind the camera or off the image removed, optionally a second person (--distractor).
+The same command gives byte-identical files.
 
 Examples:
   smartmocap synth --rig phones --out scenes/phones && smartmocap inspect scenes/phones
-  smartmocap synth --config scenes/phones/synth_config.yaml --set noise_px=5 --out scenes/phones_noisy
+  smartmocap synth --config scenes/phones/synth_config.yaml --set noise_model=gaussian \
+      --set noise_px=5 --out scenes/phones_gaussian
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     field(p, SynthConfig, "keypoint_format", "--format", help=f"keypoint format: {', '.join(FORMATS)}")
     field(p, SynthConfig, "frames", "--frames", help="number of frames")
     field(p, SynthConfig, "fps", "--fps", help="frame rate")
+    field(p, SynthConfig, "noise_model", "--noise-model", help="detection noise model")
     field(p, SynthConfig, "noise_px", "--noise-px")
     field(p, SynthConfig, "drop", "--drop")
     field(p, SynthConfig, "outliers", "--outliers")

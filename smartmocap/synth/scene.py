@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -49,6 +50,8 @@ from smartmocap.synth.motion import (
 from smartmocap.synth.noise import Detections, NoiseConfig, detector_noise, face_hidden, image_mask
 from smartmocap.synth.rigs import RIGS, Rig, make_rig
 
+NOISE_PX_DEFAULT = 2.0
+"""Default of :attr:`SynthConfig.noise_px` (the ``gaussian`` model's pixel noise)."""
 MIN_VISIBLE_FRACTION = 0.5
 """A camera "sees the subject" in a frame when at least this fraction of its keypoints are in view."""
 
@@ -69,11 +72,13 @@ class SynthConfig:
     """Number of frames (an AMASS clip shorter than this is used whole)."""
     fps: float = 30.0
     """Frame rate of the scene (AMASS clips are resampled to it)."""
-    noise_px: float = 2.0
-    """Pixel noise std (per axis) of a confidence-1 keypoint; scaled by 1/confidence."""
-    noise_model: str = "gaussian"
-    """``gaussian`` (``noise_px / confidence``) or ``real``: the noise measured on real detections
-    (``synth/noise.py``: ~2.2 % of the body's image height, with gross errors of the limbs)."""
+    noise_model: Literal["real", "gaussian"] = "real"
+    """``real`` (the default): the noise measured on real detections (``synth/noise.py``: ~2.2 % of
+    the body's image height, with gross errors of the limbs), or ``gaussian``: ``noise_px /
+    confidence`` (the default before issue 12, far cleaner than a real detector)."""
+    noise_px: float = NOISE_PX_DEFAULT
+    """``gaussian`` model only: pixel noise std (per axis) of a confidence-1 keypoint; scaled by
+    1/confidence."""
     drop: float = 0.02
     """Probability that a visible keypoint is dropped."""
     outliers: float = 0.01
@@ -125,6 +130,9 @@ def validate_config(cfg: SynthConfig) -> None:
         NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers, model=cfg.noise_model).validate()
     except ValueError as e:
         raise InputError(None, str(e)) from None
+    if cfg.noise_model == "real" and float(cfg.noise_px) != NOISE_PX_DEFAULT:
+        raise InputError(None, f"noise_px={cfg.noise_px:g} is used by the gaussian noise model only, and "
+                               "noise_model is 'real' (the default); set noise_model to 'gaussian'")
     if cfg.motion is not None and not Path(cfg.motion).is_file():
         raise InputError(cfg.motion, "motion file not found")
     out = Path(cfg.out)
