@@ -7,7 +7,7 @@ TORCH_SPEC ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint demo bench clean
+.PHONY: install test lint demo bench clean detector
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,11 @@ test: lint
 
 demo: $(STAMP)
 	$(VENV)/bin/smartmocap demo --out demo_output --overwrite
+
+# MediaPipe for `smartmocap detect` in its own venv, ~/.smartmocap-mediapipe (where detect looks by
+# default; docs/DETECT.md). Exits 0 with the reason when it cannot install (the real-detector test skips).
+detector:
+	PYTHON="$(PYTHON)" bash .ci/install_mediapipe.sh
 
 # The benchmarks (not tests; about an hour on 2 CPU cores). They need the imported Bandai-Namco
 # clips (README, "Getting the motion data") in BENCH_DATA, and splice their tables into

@@ -14,7 +14,9 @@ similarity (scale, rotation, translation) aligns the fit's world to the calibrat
 from the fitted vs triangulated body points; after it, MCPE (camera centres, cm), MCOE (camera
 rotations, rad) and the joints' distance to the triangulation (cm); the alignment's scale is
 the fit's metric scale error. The camera-centres-only alignment is reported too. Targets
-(issue 12): MCOE < 0.1 rad, MCPE < 30 cm, joints within 8 cm. Writes <work>/report.json.
+(issue 12): MCOE < 0.1 rad, MCPE < 30 cm, joints within 8 cm. Writes <work>/report.json (with the
+wall times of detect and fit) and the fitted mesh over the videos' frame --overlay-frame
+(<work>/overlay/<camera>/*.png, the four side by side in <work>/overlay.jpg).
 """
 
 from __future__ import annotations
@@ -53,15 +55,51 @@ def triangulate(kp2d: np.ndarray, cams: list, min_conf: float) -> tuple[np.ndarr
             if len(rows) >= 4:
                 _, _, vt = np.linalg.svd(np.asarray(rows))
                 X[t, k] = vt[-1, :3] / vt[-1, 3]
-    res = np.full((C, T, K), np.nan)
-    for c, cam in enumerate(cams):
-        ok = np.isfinite(X).all(-1)
-        pts = np.where(ok[..., None], X, 0.0).reshape(-1, 3)
-        uv = cv2.projectPoints(pts, cv2.Rodrigues(np.asarray(cam.R_w2c))[0], np.asarray(cam.t_w2c),
-                               np.asarray(cam.K), np.asarray(cam.dist))[0].reshape(T, K, 2)
-        seen = ok & (kp2d[c, ..., 2] >= min_conf)
-        res[c][seen] = np.linalg.norm(uv - kp2d[c, ..., :2], axis=-1)[seen]
+    res = np.stack([reprojection_residual(X, kp2d[c], cam, min_conf) for c, cam in enumerate(cams)])
     return X, res
+
+
+def reprojection_residual(X: np.ndarray, kp2d: np.ndarray, cam, min_conf: float) -> np.ndarray:
+    """Pixels from one camera's detections ``kp2d (T, K, 3)`` to the projection of ``X (T, K, 3)``
+    (NaN where either is missing or the detection's confidence is below ``min_conf``)."""
+    T, K = X.shape[:2]
+    ok = np.isfinite(X).all(-1)
+    pts = np.where(ok[..., None], X, 0.0).reshape(-1, 3)
+    uv = cv2.projectPoints(pts, cv2.Rodrigues(np.asarray(cam.R_w2c))[0], np.asarray(cam.t_w2c),
+                           np.asarray(cam.K), np.asarray(cam.dist))[0].reshape(T, K, 2)
+    seen = ok & (kp2d[..., 2] >= min_conf)
+    out = np.full((T, K), np.nan)
+    out[seen] = np.linalg.norm(uv - kp2d[..., :2], axis=-1)[seen]
+    return out
+
+
+def noise_statistics(kp2d: np.ndarray, res: np.ndarray, names: tuple[str, ...], min_conf: float) -> dict:
+    """What ``synth/noise.py``'s ``real`` model is fitted to: the residuals ``res (C, T, K)`` of the
+    detections ``kp2d (C, T, K, 3)`` against their calibrated triangulation, in body heights
+    (the vertical extent of the confident points per camera and frame): the median over every
+    point (``REAL_SIGMA_REL`` = that median / sqrt(2 ln 2), the per-axis std of a 2D Gaussian with
+    that median), and per body part of ``REAL_GROSS`` the share above 4x that median and the mean
+    of those (gross errors). A triangulation through every view also absorbs part of each view's
+    error (it underestimates the noise) and spreads one view's gross error over the others (it
+    overestimates their rate): ``leave_one_out`` gives the same figures with each view's residual
+    against the triangulation of the other views only, which errs the other way."""
+    from smartmocap.synth.noise import REAL_GROSS, body_height_px
+
+    H = body_height_px(kp2d[..., :2], kp2d[..., 2] >= min_conf)
+    rel = res / np.where(H > 0, H, np.nan)[..., None]
+    med = float(np.nanmedian(rel))
+    parts = {}
+    for part in REAL_GROSS:
+        ks = [k for k, n in enumerate(names) if part in n and not (part == "index" and "foot" in n)]
+        r = rel[..., ks]
+        r = r[np.isfinite(r)]
+        if r.size:
+            g = r > 4 * med
+            parts[part] = {"points": int(r.size), "gross_rate": round(float(g.mean()), 3),
+                           "gross_mean_heights": round(float(r[g].mean()), 3) if g.any() else None,
+                           "model": list(REAL_GROSS[part])}
+    return {"median_residual_body_heights": round(med, 4), "body_height_px_median": float(np.nanmedian(H[H > 0])),
+            "gross_threshold_body_heights": round(4 * med, 4), "parts": parts}
 
 
 def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -84,6 +122,25 @@ def camera_errors(centers_fit, R_fit, centers_true, R_true, s, R, t) -> dict:
             "MCOE_rad": float(np.mean(ang)), "MCOE_rad_per_camera": np.round(ang, 4).tolist()}
 
 
+def overlay_pictures(fit_dir: Path, work: Path, frame: int, cameras: list[str]) -> Path:
+    """``smartmocap render overlay`` of one frame per camera into ``work/overlay/``, and the four
+    side by side (each 480 px high) in ``work/overlay.jpg``."""
+    from smartmocap.cli.main import main as cli
+
+    out = work / "overlay"
+    if cli(["render", "overlay", str(fit_dir), "--frames", str(frame), "--out", str(out), "--no-video", "--overwrite",
+            "--no-progress"]) != 0:
+        raise RuntimeError("render overlay failed")
+    tiles = []
+    for cam in cameras:
+        (png,) = sorted((out / cam).glob("*.png"))
+        img = cv2.imread(str(png))
+        tiles.append(cv2.resize(img, (round(img.shape[1] * 480 / img.shape[0]), 480), interpolation=cv2.INTER_AREA))
+    path = work / "overlay.jpg"
+    cv2.imwrite(str(path), np.hstack(tiles), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    return path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("demo", type=Path, help="path to Pose2Sim's Demo_SinglePerson")
@@ -92,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--detect-only", action="store_true", help="stop after detection and triangulation")
     ap.add_argument("--min-conf", type=float, default=0.5, help="views used for the triangulation")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="fit config override KEY=VALUE")
+    ap.add_argument("--overlay-frame", type=int, default=50,
+                    help="frame of the overlay pictures (<work>/overlay/, and all four side by side in <work>/overlay.jpg)")
     a = ap.parse_args(argv)
 
     from smartmocap.detect.run import DetectConfig, detect_sequence
@@ -102,7 +161,7 @@ def main(argv=None) -> int:
     seq_dir = a.work / "seq"
     report: dict = {}
     t0 = time.perf_counter()
-    det = detect_sequence(DetectConfig(input=a.demo / "videos", out=seq_dir, calib=calib, overwrite=True,
+    det = detect_sequence(DetectConfig(input=a.demo / "videos", out=seq_dir, calib=calib, overwrite=True, images=True,
                                        detector_python=a.detector_python), progress=True)
     report["detect"] = {"wall_s": round(time.perf_counter() - t0, 2), **det}
     seq = load_sequence(seq_dir)
@@ -115,6 +174,14 @@ def main(argv=None) -> int:
                                "residual_px_p90": float(np.nanpercentile(res, 90)),
                                "points_triangulated": float(np.isfinite(X).all(-1).mean()),
                                "residual_px_median_per_keypoint": {k: round(v, 2) for k, v in per_kp.items()}}
+    report["noise_statistics"] = noise_statistics(seq.kp2d_obs, res, names, a.min_conf)
+    loo = np.full_like(res, np.nan)
+    for c in range(len(cams)):  # each view against the triangulation of the others
+        others = seq.kp2d_obs.copy()
+        others[c, ..., 2] = 0.0
+        Xo, _ = triangulate(others, cams, a.min_conf)
+        loo[c] = reprojection_residual(Xo, seq.kp2d_obs[c], cams[c], a.min_conf)
+    report["noise_statistics"]["leave_one_out"] = noise_statistics(seq.kp2d_obs, loo, names, a.min_conf)
     for n in seq.camera_names:
         d = det["cameras"][n]
         print(f"{n}: {d['frames_with_subject']}/{d['frames']} frames with the subject, {d['frames_per_second']:.1f} frames/s")
@@ -171,6 +238,8 @@ def main(argv=None) -> int:
     report["targets"] = {"MCOE_rad < 0.1": report["cameras_aligned_by_joints"]["MCOE_rad"] < 0.1,
                          "MCPE_cm < 30": report["cameras_aligned_by_joints"]["MCPE_cm"] < 30,
                          "joints_cm < 8": report["joints_vs_triangulation_cm"]["mean"] < 8}
+    report["detect_plus_fit_wall_s"] = round(report["detect"]["wall_s"] + report["fit_wall_s"], 1)
+    report["overlay"] = str(overlay_pictures(Path(out), a.work, a.overlay_frame, seq.camera_names))
     (a.work / "report.json").write_text(json.dumps(report, indent=2))
     print(json.dumps({k: report[k] for k in ("cameras_aligned_by_joints", "joints_vs_triangulation_cm", "targets")}, indent=2))
     print(f"wrote {a.work / 'report.json'}")

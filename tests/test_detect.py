@@ -1,8 +1,11 @@
 """`smartmocap detect` without mediapipe: a fake detector on tiny generated videos / image folders,
-the calibration readers, the fov guess, errors, and the MEDIAPIPE_POSE_33 body regressor."""
+the calibration readers, the fov guess, errors, the MEDIAPIPE_POSE_33 body regressor and which
+MediaPipe `detect` picks; with a MediaPipe environment (`make detector`), the real detector on a
+rendered body."""
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -14,7 +17,7 @@ from smartmocap.body.keypoints import KeypointRegressor
 from smartmocap.body.model import load_body_model
 from smartmocap.cli.main import main
 from smartmocap.detect.base import Detector
-from smartmocap.detect.run import DetectConfig, detect_sequence, parse_frames
+from smartmocap.detect.run import DetectConfig, detect_sequence, make_detector, parse_frames
 from smartmocap.detect.sources import find_sources
 from smartmocap.errors import InputError
 from smartmocap.io.calib_import import read_calibration, read_qca
@@ -309,21 +312,153 @@ def test_mediapipe_regressor_on_the_standin(kind):
     assert P["left_heel"][1] < P["left_ankle"][1]
 
 
-def test_real_mediapipe_backend():
-    import os
+# ---- which MediaPipe: the interpreter resolution (no mediapipe needed) ----------------------------
 
-    from smartmocap.detect.mediapipe_backend import ENV_PYTHON, MediaPipePose, MediaPipeWorker, mediapipe_in_process
+@pytest.fixture()
+def resolution(monkeypatch, tmp_path):
+    """A HOME without a detector environment, no $SMARTMOCAP_DETECTOR_PYTHON, mediapipe not
+    importable, and backends that only record how they were made -> ``(home, made)``."""
+    from smartmocap.detect import mediapipe_backend as mb
 
-    if mediapipe_in_process():
-        det = MediaPipePose()
-    elif os.environ.get(ENV_PYTHON):
-        det = MediaPipeWorker(os.environ[ENV_PYTHON])
-    else:
-        pytest.skip(f"mediapipe is not importable here and ${ENV_PYTHON} is not set (see docs/DETECT.md)")
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.delenv(mb.ENV_PYTHON, raising=False)
+    monkeypatch.setattr(mb, "mediapipe_in_process", lambda: False)
+    made = []
+    monkeypatch.setattr(mb, "MediaPipeWorker", lambda python, **kw: made.append(("worker", Path(python))) or made[-1])
+    monkeypatch.setattr(mb, "MediaPipePose", lambda **kw: made.append(("in process",)) or made[-1])
+    return home, made
+
+
+def _default_env(home):
+    py = home / ".smartmocap-mediapipe" / "bin" / "python"
+    py.parent.mkdir(parents=True)
+    py.write_text("")
+    return py
+
+
+def test_detector_python_none_found(resolution):
+    from smartmocap.detect import mediapipe_backend as mb
+
+    assert str(mb.DEFAULT_PYTHON) == "~/.smartmocap-mediapipe/bin/python"
+    assert mb.resolve_python() is None
+    with pytest.raises(InputError, match="SMARTMOCAP_DETECTOR_PYTHON is not set") as e:
+        make_detector(DetectConfig())
+    msg = str(e.value)  # names the setup command and the default location
+    assert "python3 -m venv ~/.smartmocap-mediapipe" in msg and "pip install mediapipe==0.10.21" in msg
+    assert "make detector" in msg and "~/.smartmocap-mediapipe/bin/python does not exist" in msg
+    assert resolution[1] == []
+
+
+def test_detector_python_default_location(resolution):
+    from smartmocap.detect import mediapipe_backend as mb
+
+    home, made = resolution
+    py = _default_env(home)
+    assert mb.resolve_python() == py
+    make_detector(DetectConfig())
+    assert made == [("worker", py)]
+
+
+def test_detector_python_order(resolution, monkeypatch, tmp_path):
+    from smartmocap.detect import mediapipe_backend as mb
+
+    home, made = resolution
+    _default_env(home)
+    monkeypatch.setenv(mb.ENV_PYTHON, "~/other/bin/python")  # the variable beats the default (~ expanded) ...
+    assert mb.resolve_python() == home / "other" / "bin" / "python"
+    explicit = tmp_path / "mine" / "python"  # ... and --detector-python beats both, existing or not
+    assert mb.resolve_python(str(explicit)) == explicit
+    make_detector(DetectConfig(detector_python=str(explicit)))
+    make_detector(DetectConfig())
+    assert made == [("worker", explicit), ("worker", home / "other" / "bin" / "python")]
+    # a mediapipe importable in this process comes before the variable and the default, not before --detector-python
+    monkeypatch.setattr(mb, "mediapipe_in_process", lambda: True)
+    make_detector(DetectConfig())
+    make_detector(DetectConfig(detector_python=str(explicit)))
+    assert made[2:] == [("in process",), ("worker", explicit)]
+
+
+# ---- the real detector on a rendered body (needs mediapipe: `make detector`) ----------------------
+
+MAIN_POINTS = ("shoulder", "elbow", "wrist", "hip", "knee", "ankle")
+DETECT_TOL = 0.05
+"""Largest distance allowed between a detected main point and the body model's own point, as a
+fraction of the body's height in the image. Measured (mediapipe 0.10.21, model_complexity 1) on
+this rendering: at most 2.5 % (median 1.8 %), and at most 3.0 % over 24 variants (arms 50-70 deg
+down, body 384-640 px tall, light and dark background); a left/right swap would move the hips,
+knees and ankles by their separation, 9.5-10 % (shoulders 20 %)."""
+
+
+def _render_front_view(width: int = 480, height: int = 640, fill: float = 0.8, arms_down_deg: float = 65.0):
+    """The stand-in body (mean shape) standing in an A-pose, seen from the front by a camera level
+    with its middle, ``fill`` of the image height tall, skin-coloured on a light grey background.
+    -> ``(image BGR uint8 (H, W, 3), its MEDIAPIPE_POSE_33 keypoints projected (33, 2), its height in pixels)``.
+
+    BlazePose finds this one readily, and a grey mesh on a dark grey background too (the colours of
+    ``synth --images``), a body 256 px tall still, one 128 px tall no longer reliably."""
+    from smartmocap.body.skeleton import JOINT_INDEX
+    from smartmocap.geometry.rotations import axis_angle_to_matrix
+    from smartmocap.viz.raster import composite, project, render_mesh_rgba
+
+    m = load_body_model("standin")
+    reg = KeypointRegressor(m, "MEDIAPIPE_POSE_33")
+    aa = torch.zeros(21, 3)  # the T-pose's arms along +-X, turned down about Z
+    a = math.radians(arms_down_deg)
+    aa[JOINT_INDEX["left_shoulder"] - 1, 2] = -a
+    aa[JOINT_INDEX["right_shoulder"] - 1, 2] = a
+    pose, I, beta, tr = axis_angle_to_matrix(aa), torch.eye(3), torch.zeros(10), torch.zeros(3)
+    v = m(beta, I, pose, tr).vertices.double().numpy()
+    kp = reg(*m.joints_and_points(beta, I, pose, tr, reg.vertex_ids)).double().numpy()
+    # camera on +Z looking at the body's front (it faces +Z): OpenCV axes x = X, y = -Y, z = -Z
+    f, lo, hi = 1000.0, v[:, 1].min(), v[:, 1].max()
+    dist = f * (hi - lo) / (fill * height)
+    R = np.diag([1.0, -1.0, -1.0])
+    t = -R @ np.array([0.0, 0.5 * (lo + hi), v[:, 2].max() + dist])
+    K = np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    frag, rgb = render_mesh_rgba(v @ R.T + t, m.faces.numpy(), K, (width, height), colors=(0.87, 0.67, 0.55))
+    img = composite(np.full((height, width, 3), 200, np.uint8), frag, rgb)
+    return np.ascontiguousarray(img[..., ::-1]), project(kp @ R.T + t, K), f * (hi - lo) / dist
+
+
+def _check_detection(points, expected, body_px, what):
+    idx = {n: MP.names.index(n) for n in MP.names}
+    for part in MAIN_POINTS:
+        left, right = idx["left_" + part], idx["right_" + part]
+        for k, other in ((left, right), (right, left)):
+            err = np.linalg.norm(points[k, :2] - expected[k]) / body_px
+            assert err < DETECT_TOL, f"{what}: {MP.names[k]} {100 * err:.1f} % of the body height from the model's"
+            assert np.linalg.norm(points[k, :2] - expected[k]) < np.linalg.norm(points[k, :2] - expected[other]), MP.names[k]
+            assert points[k, 2] > 0.5, f"{what}: {MP.names[k]} confidence {points[k, 2]:.2f}"
+        assert points[left, 0] > points[right, 0], f"{what}: {part}s swapped (facing the camera: its left on the image's right)"
+
+
+def test_real_mediapipe_on_rendered_body(tmp_path):
+    """The real BlazePose, found as `detect` finds it, sees the rendered stand-in where its keypoints are."""
+    from smartmocap.detect import mediapipe_backend as mb
+
+    if not mb.mediapipe_in_process() and mb.resolve_python() is None:
+        pytest.skip(f"no mediapipe: not importable here, ${mb.ENV_PYTHON} not set and {mb.DEFAULT_PYTHON} absent "
+                    "(`make detector` creates it; docs/DETECT.md)")
+    img, expected, body_px = _render_front_view()
+    assert 500 < body_px < 520
+    det = make_detector(DetectConfig())
     try:
-        blank = np.full((240, 320, 3), 127, np.uint8)
-        people = det.detect(blank)
-        assert people == [] or all(p.shape == (33, 3) for p in people)
+        people = det.detect(img)
+        assert len(people) == 1 and people[0].shape == (33, 3) and people[0].dtype == np.float32, det.name
+        _check_detection(people[0], expected, body_px, det.name)
         det.reset()
+        assert det.detect(np.full((240, 320, 3), 127, np.uint8)) == []
+        # the whole of `detect` on an image folder of two frames (the second one tracked)
+        frames = tmp_path / "frames" / "front"
+        frames.mkdir(parents=True)
+        for t in range(2):
+            cv2.imwrite(str(frames / f"{t:03d}.png"), img)
+        rep = detect_sequence(DetectConfig(input=tmp_path / "frames", out=tmp_path / "seq", fps=30.0), detector=det, progress=False)
     finally:
         det.close()
+    assert rep["cameras"]["front"]["detection_rate"] == 1.0 and rep["detector"].startswith("mediapipe ")
+    seq = load_sequence(tmp_path / "seq")
+    for t in range(2):
+        _check_detection(seq.kp2d_obs[0, t], expected, body_px, f"detect, frame {t}")

@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from smartmocap.cli.main import main
+from smartmocap.io.formats import get_format
 from smartmocap.io.results import load_result, save_result
 from smartmocap.synth.scene import SynthConfig, make_scene
 
@@ -114,9 +115,16 @@ def test_without_truth_reports_residuals_jitter_and_foot_skating(scene, tmp_path
     assert "gt.npz holds the truth" in cap.err
     assert ev["observations"].startswith("sequence")
     assert set(ev["cameras"]) == {"cam1", "cam2", "cam3", "cam4"}
-    for cam in ev["cameras"].values():
-        assert cam["points"] > 100 and 0.5 < cam["median_px"] < 8.0  # 2 px noise per axis, some outliers
-        assert 0.5 < cam["per_keypoint_median_px"]["nose"] < 10.0
+    with np.load(scene / "gt.npz") as z:  # the noise the scene's detections carry
+        obs, clean, names = z["kp2d_obs"], z["kp2d_clean"], [str(n) for n in z["camera_names"]]
+    noise = np.linalg.norm(obs[..., :2] - clean, axis=-1)
+    nose = get_format("BODY_25").names.index("nose")
+    for name, cam in ev["cameras"].items():
+        c = names.index(name)
+        det = (obs[c, ..., 2] > 0) & np.isfinite(noise[c])
+        assert cam["points"] > 100
+        np.testing.assert_allclose(cam["median_px"], np.median(noise[c][det]), rtol=0.05)
+        np.testing.assert_allclose(cam["per_keypoint_median_px"]["nose"], np.median(noise[c, :, nose][det[:, nose]]), rtol=0.05)
     assert ev["overall"]["jitter_m_s3"]["n"] == FRAMES - 10 - 3
     assert ev["overall"]["foot_skate_cm_s"]["mean"] is not None
     # the residuals are those the fitter writes (keypoint_residuals), from the same keypoints

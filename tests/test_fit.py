@@ -32,7 +32,9 @@ def _fast_cfg(seq: Path, out: Path, **kw) -> FitConfig:
 @pytest.fixture(scope="module")
 def ring3(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ring3") / "scene"
-    make_scene(SynthConfig(out=str(out), rig="static-ring", num_cameras=3, frames=40, seed=2))
+    # a known 2 px noise: with the real detector model (synth's default) three cameras over 40 frames
+    # are placed only to 0.3-0.8 m (measured; benchmarks/fit.py measures that model on 150 frames)
+    make_scene(SynthConfig(out=str(out), rig="static-ring", num_cameras=3, frames=40, seed=2, noise_model="gaussian"))
     return out
 
 

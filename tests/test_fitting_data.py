@@ -42,7 +42,9 @@ def test_from_sequence_shapes_and_values(scene):
     uv, _ = project(torch.as_tensor(gt["keypoints3d"])[None].float(), torch.as_tensor(gt["R_w2c"]).float(),
                     torch.as_tensor(gt["t_w2c"]).float(), d.K[:, None], d.dist[:, None])
     good = torch.from_numpy(seen & ~gt["outlier"]) & torch.isfinite(uv).all(-1)
-    assert (uv - d.kp2d)[good].norm(dim=-1).median() < 5.0
+    sigma = torch.from_numpy(gt["sigma_px"])[good]  # the scene's per-axis noise std
+    ratio = (uv - d.kp2d)[good].norm(dim=-1) / sigma  # a 2D gaussian's norm: median 1.18 sigma
+    assert 1.0 < ratio.median() < 1.4, ratio.median()
     d64 = FitData.from_sequence(seq, dtype=torch.float64)
     assert d64.kp2d.dtype == d64.conf.dtype == d64.K.dtype == d64.dist.dtype == torch.float64
 

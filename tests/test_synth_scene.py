@@ -50,7 +50,8 @@ def noisy_scenes(tmp_path_factory):
     root = tmp_path_factory.mktemp("noisy")
     out = {}
     for rig in RIGS:
-        cfg = SynthConfig(out=str(root / rig), rig=rig, frames=FRAMES, noise_model="gaussian", noise_px=1.5, drop=0.05, outliers=0.02, seed=7)
+        cfg = SynthConfig(out=str(root / rig), rig=rig, frames=FRAMES, noise_model="gaussian", noise_px=1.5, drop=0.05,
+                          outliers=0.02, seed=7)
         make_scene(cfg)
         out[rig] = root / rig
     return out

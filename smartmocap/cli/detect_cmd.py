@@ -15,8 +15,9 @@ warning and a comment in cameras.yaml. When several people are detected, the tra
 (io/tracking.py) is kept.
 
 The detector is MediaPipe BlazePose (mediapipe==0.10.21, MEDIAPIPE_POSE_33). It runs in this
-process when mediapipe imports here; otherwise in its own environment given by
---detector-python or $SMARTMOCAP_DETECTOR_PYTHON (docs/DETECT.md explains why and how).
+process when mediapipe imports here; otherwise in its own environment: --detector-python,
+$SMARTMOCAP_DETECTOR_PYTHON, or ~/.smartmocap-mediapipe/bin/python (`make detector` creates it;
+docs/DETECT.md explains why and how).
 
 Examples:
   smartmocap detect videos/ --out seq --calib Calib.qca.txt && smartmocap fit seq --out fit

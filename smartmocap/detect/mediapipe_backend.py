@@ -6,8 +6,11 @@ runs offline. It pins numpy<2 / protobuf<5, which the project's own environment 
 process (:mod:`smartmocap.detect.mediapipe_worker`, frames through a pipe); where ``mediapipe``
 imports in this process, it runs here instead. docs/DETECT.md has the measurements.
 
-Choose the worker's interpreter with ``python=`` / ``smartmocap detect --detector-python``, or the
-environment variable ``SMARTMOCAP_DETECTOR_PYTHON``.
+The worker's interpreter (:func:`resolve_python`): ``python=`` / ``smartmocap detect
+--detector-python``, else the environment variable ``SMARTMOCAP_DETECTOR_PYTHON``, else
+:data:`DEFAULT_PYTHON` (``~/.smartmocap-mediapipe/bin/python``, where ``make detector`` /
+``.ci/install_mediapipe.sh`` create the environment) if it exists. Without ``python=``, a
+``mediapipe`` that imports in this process is used first.
 """
 
 from __future__ import annotations
@@ -27,8 +30,12 @@ from smartmocap.errors import InputError
 
 ENV_PYTHON = "SMARTMOCAP_DETECTOR_PYTHON"
 WORKER = Path(__file__).with_name("mediapipe_worker.py")
-SETUP_HINT = ("python3 -m venv ~/.smartmocap-mediapipe && ~/.smartmocap-mediapipe/bin/pip install mediapipe==0.10.21, "
-              f"then pass --detector-python ~/.smartmocap-mediapipe/bin/python (or set {ENV_PYTHON})")
+DEFAULT_PYTHON = Path("~/.smartmocap-mediapipe/bin/python")
+"""The detector environment's interpreter used when neither ``--detector-python`` nor ``$SMARTMOCAP_DETECTOR_PYTHON``
+is given (``~`` expanded when looked up); ``make detector`` / ``.ci/install_mediapipe.sh`` create it."""
+SETUP_HINT = ("python3 -m venv ~/.smartmocap-mediapipe && ~/.smartmocap-mediapipe/bin/pip install mediapipe==0.10.21 "
+              "(or `make detector` in a smartmocap checkout), which is then found there by default; "
+              f"for an environment elsewhere pass --detector-python PYTHON or set {ENV_PYTHON}")
 
 
 def mediapipe_in_process() -> bool:
@@ -141,15 +148,27 @@ class MediaPipeWorker:
         self._log.close()
 
 
-def make_mediapipe(python: str | Path | None = None, model_complexity: int = 1):
-    """The in-process backend when mediapipe imports here (and no ``python`` is given), else the worker.
+def resolve_python(python: str | Path | None = None) -> Path | None:
+    """The worker's interpreter: ``python``, else ``$SMARTMOCAP_DETECTOR_PYTHON``, else
+    :data:`DEFAULT_PYTHON` when that file exists; ``None`` when none is given and the default is
+    absent. A given path is returned (``~`` expanded) even when it does not exist, so that the
+    worker names it in its error."""
+    given = python or os.environ.get(ENV_PYTHON)
+    if given:
+        return Path(given).expanduser()
+    default = DEFAULT_PYTHON.expanduser()
+    return default if default.is_file() else None
 
-    ``python``: the worker's interpreter; default ``$SMARTMOCAP_DETECTOR_PYTHON``. Raises
-    InputError with the setup steps when neither is available.
+
+def make_mediapipe(python: str | Path | None = None, model_complexity: int = 1):
+    """The in-process backend when mediapipe imports here (and no ``python`` is given), else the
+    worker on :func:`resolve_python`'s interpreter (``python``, ``$SMARTMOCAP_DETECTOR_PYTHON``,
+    then :data:`DEFAULT_PYTHON`). Raises InputError with the setup steps when there is none.
     """
     if python is None and mediapipe_in_process():
         return MediaPipePose(model_complexity=model_complexity)
-    python = python or os.environ.get(ENV_PYTHON)
-    if not python:
-        raise InputError(None, f"mediapipe is not importable in this environment; install it in its own: {SETUP_HINT}")
-    return MediaPipeWorker(python, model_complexity=model_complexity)
+    resolved = resolve_python(python)
+    if resolved is None:
+        raise InputError(None, f"mediapipe is not importable in this environment, ${ENV_PYTHON} is not set and "
+                               f"{DEFAULT_PYTHON} does not exist; install it in its own environment: {SETUP_HINT}")
+    return MediaPipeWorker(resolved, model_complexity=model_complexity)

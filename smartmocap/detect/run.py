@@ -59,7 +59,8 @@ class DetectConfig:
     detector: str = "mediapipe"
     """Detector backend: mediapipe (BlazePose, MEDIAPIPE_POSE_33)."""
     detector_python: str | None = None
-    """Python of a separate environment with mediapipe==0.10.21 (default: in process if it imports, else $SMARTMOCAP_DETECTOR_PYTHON)."""
+    """Python of a separate environment with mediapipe==0.10.21 (default: in process if it imports, else
+    $SMARTMOCAP_DETECTOR_PYTHON, else ~/.smartmocap-mediapipe/bin/python if it exists)."""
     model_complexity: int = 1
     """BlazePose model: 0 (lite), 1 (full), 2 (heavy)."""
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
