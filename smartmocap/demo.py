@@ -67,7 +67,7 @@ class DemoConfig:
     of over a neutral canvas."""
     synth_set: list[str] = field(default_factory=list)
     """Further ``SynthConfig`` overrides, ``KEY=VALUE`` as ``smartmocap synth --set`` takes them
-    (e.g. ``noise_px=8``)."""
+    (e.g. ``noise_model=gaussian``)."""
     fit_config: str | None = None
     """Fit settings file (``configs/fit/*.yaml``); None: the shipped default schedule."""
     fit_set: list[str] = field(default_factory=list)
@@ -445,11 +445,12 @@ def build_report(plan: Plan, scene, summary: dict, ev: dict, pictures: dict, tim
 
     cfg, truth = plan.cfg, ev["truth"]
     n_static = sum(not m for m in scene.moving)
+    noise = {"real": "real-detector", "gaussian": "gaussian"}.get(plan.synth.noise_model, plan.synth.noise_model)
     L = [
         "# smartmocap demo", "",
         f"A synthetic scene (rig `{cfg.rig}`: {n_static} static and {len(scene.moving) - n_static} moving cameras, "
-        f"{scene.num_frames} frames of the built-in walk at 30 fps, detector-like noise, dropped keypoints and "
-        f"outliers) fitted from its 2D keypoints alone: no camera pose is given to the fit. Shipped priors, "
+        f"{scene.num_frames} frames of the built-in walk at 30 fps, detections with the {noise} noise model, dropped "
+        f"keypoints and outliers) fitted from its 2D keypoints alone: no camera pose is given to the fit. Shipped priors, "
         f"stand-in body model, smartmocap {__version__}.", "",
         "Synthetic data and a license-free stand-in body: these numbers show the method working; they are "
         "not comparable with the paper's (RICH, real images, SMPL).", "",
