@@ -174,6 +174,37 @@ def test_rendered_views_are_consistent(tmp_path, body):
     assert torch.equal(v["kp2d_obs"], w["kp2d_obs"])
 
 
+def test_real_noise_views(tmp_path, body):
+    """``real_noise: 1`` gives every view synth's real-detector noise (errors in proportion to the
+    body's image size, gross errors on the limbs); 0 leaves the gaussian views bit for bit."""
+    paths = _write_clips(tmp_path / "clips", 2)
+    ds = ParamWindowDataset(paths, window=32, windows_per_clip=3, generator=torch.Generator().manual_seed(0))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(6)])
+    common = dict(drop=[0.0, 0.0], outliers=[0.0, 0.0], placement_cm=0.0, hip_raise_cm=[0.0, 0.0], hip_widen_cm=[0.0, 0.0])
+    views = {}
+    for name, cfg in (("clean", ViewSamplerConfig(noise_px=[1e-6, 1e-6], **common)),
+                      ("clean_0", ViewSamplerConfig(noise_px=[1e-6, 1e-6], real_noise=0.0, **common)),
+                      ("real", ViewSamplerConfig(noise_px=[1e-6, 1e-6], real_noise=1.0, **common))):
+        views[name] = render_views(batch, body, union_regressor(body), cfg, np.random.default_rng(3))
+    assert torch.equal(views["clean"]["kp2d_obs"], views["clean_0"]["kp2d_obs"])
+    v = views["real"]
+    xy = v["kp3d_c"][..., :2] / v["kp3d_c"][..., 2:]
+    uv = xy * v["K"][:, None, None, [0, 1], [0, 1]] + v["K"][:, None, None, [0, 1], [2, 2]]
+    det = v["kp2d_obs"][..., 2] > 0
+    err = (uv - v["kp2d_obs"][..., :2]).norm(dim=-1)  # (B, T, K)
+    ys = torch.where(det, v["kp2d_obs"][..., 1], torch.nan)
+    height = (ys.nan_to_num(-1e9).amax(-1) - ys.nan_to_num(1e9).amin(-1))[..., None].expand_as(err)  # (B, T, K)
+    rel = (err / height)[det]
+    assert 0.01 < rel.median() < 0.04  # ~2.2 % of the body's height (the measured median)
+    wrist = [k for k, n in enumerate(UNION_NAMES) if "wrist" in n]
+    face = [k for k, n in enumerate(UNION_NAMES) if n in ("nose", "left_eye", "right_eye")]
+    gross = err / height > 0.087  # 4x the median
+    assert gross[..., wrist][det[..., wrist]].float().mean() > 0.15  # the limbs' gross errors
+    assert gross[..., face][det[..., face]].float().mean() < 0.02  # none on the face
+    with pytest.raises(ValueError, match="real_noise"):
+        ViewSamplerConfig(real_noise=1.5).validate()
+
+
 def test_sampled_cameras_cover_the_ranges(body):
     from smartmocap.regressor.synthesis import sample_cameras
 

@@ -79,6 +79,10 @@ class ViewSamplerConfig:
     noise_px: list[float] = field(default_factory=lambda: [0.5, 8.0])
     """Per-sequence pixel noise of a confidence-1 keypoint (log-uniform; ``smartmocap synth``'s
     default is 2)."""
+    real_noise: float = 0.0
+    """Fraction of sequences whose pixel noise is synth's ``real`` model (the noise measured on
+    real detections: ~2.2 % of the body's image height, gross errors on the limbs) instead of the
+    gaussian ``noise_px``; 0 draws no extra random number (the stream of the earlier weights)."""
     drop: list[float] = field(default_factory=lambda: [0.0, 0.3])
     """Per-sequence range of the probability that a visible keypoint is dropped."""
     outliers: list[float] = field(default_factory=lambda: [0.0, 0.03])
@@ -101,7 +105,7 @@ class ViewSamplerConfig:
                 raise ValueError(f"views.{name} must be [lo, hi] with lo <= hi, got {v}")
         if self.distance_m[0] <= 0 or self.focal_x_width[0] <= 0 or self.noise_px[0] <= 0:
             raise ValueError("views.distance_m, focal_x_width and noise_px must be positive")
-        for name in ("off_centre", "edge_prob", "moving_prob"):
+        for name in ("off_centre", "edge_prob", "moving_prob", "real_noise"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"views.{name} must be in [0, 1], got {getattr(self, name)}")
         if not (0.0 <= self.drop[1] < 1.0 and 0.0 <= self.outliers[1] < 1.0):
@@ -306,7 +310,9 @@ def render_views(params: dict[str, Tensor], body_model, regressor, cfg: ViewSamp
     for b in range(B):
         noise = NoiseConfig(noise_px=float(_log_uniform(rng, cfg.noise_px)), drop=float(_uniform(rng, cfg.drop)),
                             outliers=float(_uniform(rng, cfg.outliers)))
-        obs[b] = detector_noise(uv_np[b:b + 1], in_view[b:b + 1], noise, rng).kp2d_obs[0]
+        if cfg.real_noise > 0 and rng.random() < cfg.real_noise:
+            noise = NoiseConfig(drop=noise.drop, outliers=noise.outliers, model="real")
+        obs[b] = detector_noise(uv_np[b:b + 1], in_view[b:b + 1], noise, rng, names=UNION_NAMES).kp2d_obs[0]
     kp2d_obs = torch.from_numpy(obs)
     points, box, frame_ok = normalize_keypoints(kp2d_obs.double(), K)
 
