@@ -196,21 +196,7 @@ def main(argv=None) -> int:
     from smartmocap.fitting.config import default_fit_config
     from smartmocap.fitting.fit import fit
     from smartmocap.io.results import load_result
-    from smartmocap.regressor import infer, layout
 
-    try:
-        layout.union_index(seq.keypoint_format)
-    except ValueError:  # regressor/layout.py predates extra formats: feed it the shared points only
-        from smartmocap.io.formats import overlap_format
-
-        orig = infer.regress_keypoints
-
-        def regress_overlap(model, kp2d, fmt, K, dist=None):
-            sub, cols = overlap_format(fmt, layout.UNION_NAMES)
-            return orig(model, np.asarray(kp2d)[..., cols, :], sub, K, dist)
-
-        infer.regress_keypoints = regress_overlap
-        print("note: the regressor reads the 21 points of MEDIAPIPE_POSE_33 its union knows (shim in this script)")
     overrides = dict(s.split("=", 1) for s in a.sets)
     cfg = default_fit_config(sequence=str(seq_dir), out=str(a.work / "fit"), **overrides)
     t1 = time.perf_counter()
