@@ -319,3 +319,21 @@ def test_mvg_agreement_takes_the_median_camera():
     assert ok and angle < 1e-3
     ok, angle = mvg_agrees_with_views(views([0, 40, -40, 40]), geometry, moving)  # most views disagree
     assert not ok and angle > MVG_AGREEMENT_DEG
+
+
+def test_a_thin_mvg_structure_falls_back_to_the_views(ring3, ring3_fit, tmp_path):
+    """``init.mvg_min_spread_m``: the geometry's point cloud spread (summary.json
+    ``mvg_structure_std_m``, metres, largest first) below it hands the cameras to the regressor."""
+    spread = json.loads((ring3_fit / "summary.json").read_text())["init"]["mvg_structure_std_m"]
+    assert len(spread) == 3 and spread[0] >= spread[1] >= spread[2] > 0.05  # a walk: metres of structure
+    cfg = _fast_cfg(ring3, tmp_path / "fit")
+    for stage in (cfg.chunks, cfg.stitched, cfg.final):
+        for ph in stage.phases:
+            ph.iters = 1
+    cfg.init.mvg_min_spread_m = spread[1] + 0.01
+    fit(cfg)
+    method = json.loads((tmp_path / "fit" / "summary.json").read_text())["init"]["method"]
+    assert method == f"regressor (mvg structure spreads {spread[1]:.2f} m < init.mvg_min_spread_m)"
+    cfg.init.mvg_min_spread_m = -1.0
+    with pytest.raises(InputError, match="init.mvg_min_spread_m must be >= 0"):
+        cfg.validate()

@@ -361,3 +361,20 @@ def test_real_detector_noise(tmp_path):
     assert err["centre_pct"].max() < 10.0, err["centre_pct"]
     # residuals at the real noise level, far above the gaussian scenes' < 4 px
     assert (res.reprojection_px[~sc.moving] > 4.0).all() and (res.reprojection_px[~sc.moving] < 40.0).all()
+
+
+def test_structure_spread_is_the_principal_standard_deviations():
+    from smartmocap.fitting.mvg import structure_spread
+
+    rng = np.random.default_rng(0)
+    P = rng.standard_normal((400, 25, 3)) * np.array([0.1, 0.6, 0.05])  # a thin vertical-ish stick
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    P = P @ R.T + np.array([3.0, -1.0, 0.9])  # rotation and offset change nothing
+    P[::7, 3] = np.nan  # missing points are left out
+    np.testing.assert_allclose(structure_spread(P), [0.6, 0.1, 0.05], rtol=0.02)
+    line = np.zeros((10, 2, 3))
+    line[:, 0, 2] = np.arange(10.0)
+    line[:, 1] = np.nan
+    s = structure_spread(line)
+    np.testing.assert_allclose(s, [np.std(np.arange(10.0)), 0.0, 0.0], atol=1e-9)
+    assert np.isnan(structure_spread(np.full((2, 1, 3), np.nan))).all()

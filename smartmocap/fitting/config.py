@@ -11,6 +11,7 @@ root, (c) everything but frame 0's root.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -78,6 +79,14 @@ class InitConfig:
     (``method`` auto): an over-determined reconstruction is checked by its own residuals, while
     the regressor's body orientations on real detections can be 30-40 deg off. With fewer (two
     static cameras, where a wrong reconstruction can still reproject well) the views must agree."""
+    mvg_min_spread_m: float = 0.0
+    """``method`` auto: use the multi-view geometry only when the subject's triangulated points
+    spread at least this much (metres, standard deviation along their second principal axis,
+    ``mvg.structure_spread``; written to summary.json as ``mvg_structure_std_m``), else the
+    regressor places the cameras. 0: off (the default). A person moving in place is a thin
+    vertical stick for the geometry: measured on synthetic scenes with real-detector noise, 0.11-0.15
+    m gave relative rotations 4-22 deg off, 0.51 m and more 0.1-2.7 deg; the real Pose2Sim capture
+    (correct geometry) had 0.30 m. Too few scenes to choose a default (docs/DECISIONS.md)."""
     mvg_hold: Literal["none", "rotations", "poses"] = "none"
     """When the static cameras come from multi-view geometry (``method`` mvg, or auto where it
     agrees with the views): hold their ``rotations`` or whole ``poses`` fixed in the stages
@@ -179,6 +188,8 @@ class FitConfig:
         bad_stages = [st for st in self.init.mvg_hold_stages if st not in ("chunks", "stitched", "final")]
         if bad_stages:
             bad(f"init.mvg_hold_stages: unknown stage(s) {bad_stages}; known: chunks, stitched, final")
+        if not (math.isfinite(self.init.mvg_min_spread_m) and self.init.mvg_min_spread_m >= 0):
+            bad(f"init.mvg_min_spread_m must be >= 0 (metres; 0: off), got {self.init.mvg_min_spread_m}")
         if self.frames is not None:
             parse_frames(self.frames, source)
 

@@ -501,7 +501,7 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
         method = "known cameras"
     elif use_mvg:
         from smartmocap.fitting.init import init_from_mvg
-        from smartmocap.fitting.mvg import relative_cameras
+        from smartmocap.fitting.mvg import relative_cameras, structure_spread
 
         if static_seen < 2:
             raise InputError(cfg.sequence, f"init.method mvg needs two or more static cameras that see the person "
@@ -517,12 +517,18 @@ def initialize(cfg: FitConfig, seq, data: FitData, body_model, pose_prior, motio
         extra["mvg_views_disagreement_deg"] = angle
         trusted = static_seen >= cfg.init.mvg_trust_static
         extra["mvg_trusted_without_views_check"] = bool(trusted)
-        if mv.ok.all() and (agrees or trusted or cfg.init.method == "mvg"):
+        metric = (mv.info.get("scale") or {}).get("mode") == "body"  # points in metres
+        spread = structure_spread(mv.points_w) if metric else np.full(3, np.nan)
+        extra["mvg_structure_std_m"] = [float(x) for x in spread] if metric else None
+        thin = (cfg.init.method == "auto" and cfg.init.mvg_min_spread_m > 0 and metric
+                and not spread[1] >= cfg.init.mvg_min_spread_m)
+        if mv.ok.all() and not thin and (agrees or trusted or cfg.init.method == "mvg"):
             init = init_from_mvg(views, mv.R_w2c, mv.t_w2c, moving, body_model, pose_prior, data.fps)
             method = "mvg"
-        else:  # geometry could not place every camera, or contradicts the views: the regressor places all
+        else:  # geometry could not place every camera, contradicts the views or is too thin: the regressor places all
             init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)
             method = ("regressor (mvg could not place every camera)" if not mv.ok.all()
+                      else f"regressor (mvg structure spreads {spread[1]:.2f} m < init.mvg_min_spread_m)" if thin
                       else f"regressor (mvg disagrees with the views by {angle:.0f} deg)")
     else:
         init = init_from_views(views, moving, body_model, pose_prior, motion_prior, data.fps)

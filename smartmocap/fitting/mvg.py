@@ -478,6 +478,18 @@ def _smooth_track(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, x: np.ndarray, 
     return R, t, err, {"steps": steps, "cost_before": cost0, "cost_after": cost}
 
 
+def structure_spread(points_w: np.ndarray) -> np.ndarray:
+    """Principal standard deviations ``(3,)``, largest first, of the finite points of ``points_w
+    (T, K, 3)`` pooled over frames and keypoints (NaN where fewer than 4 points): how much 3D
+    structure the relative poses were solved from. A person walking spreads ~0.5 m or more along
+    the second axis; one moving in place ~0.1 m (a thin vertical stick), where the relative
+    rotations are poorly determined."""
+    P = points_w[np.isfinite(points_w).all(-1)]
+    if len(P) < 4:
+        return np.full(3, np.nan)
+    return np.linalg.svd(P - P.mean(0), compute_uv=False) / np.sqrt(len(P))
+
+
 def _limb_scale(points: np.ndarray, fmt: KeypointFormat) -> float | None:
     """Factor that brings the median limb lengths of ``points (T, K, 3)`` to ``NOMINAL_LIMB_M``."""
     ratios = []
