@@ -523,14 +523,9 @@ def table_robust(layout, results) -> tuple[list[str], list[dict], list[str]]:
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from smartmocap.demo import cpu_name
+
+    cpu = cpu_name()
     gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ""
     return (f"{cpu}, {os.cpu_count()} cores visible, {torch.get_num_threads()} torch threads{gpu}, "
             f"torch {torch.__version__}, Python {platform.python_version()}")

@@ -383,15 +383,21 @@ def from_dict(cls: type[T], raw: Mapping[str, Any], source: str | Path | None = 
     return _build(cls, _layer(cls, raw, source))
 
 
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """A YAML file's top-level mapping (empty file: ``{}``)."""
+def read_yaml_document(path: str | Path, what: str = "config file") -> Any:
+    """A YAML file's content, parsed; InputError naming the file (``what`` not found, or the YAML
+    error on one line)."""
     path = Path(path)
     if not path.is_file():
-        raise InputError(path, "config file not found")
+        raise InputError(path, f"{what} not found")
     try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as e:
         raise InputError(path, f"invalid YAML: {' '.join(str(e).split())}") from None
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """A YAML file's top-level mapping (empty file: ``{}``)."""
+    raw = read_yaml_document(path)
     if raw is None:
         return {}
     if not isinstance(raw, dict):

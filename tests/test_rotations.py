@@ -95,3 +95,18 @@ def test_slerp_matrices_interpolates_along_the_shortest_arc():
     # extra batch axes: (T, J, 3, 3)
     Rb = torch.stack([R, R.flip(0)], 1)
     assert slerp_matrices(Rb, torch.tensor([0.5], dtype=torch.float64)).shape == (1, 2, 3, 3)
+
+
+def test_quaternion_slerp_endpoints_midpoint_and_short_arc():
+    from smartmocap.geometry.rotations import quaternion_slerp, rotation_about_z
+
+    q0 = rot.matrix_to_quaternion(rotation_about_z(torch.tensor(0.0, dtype=torch.float64)))
+    q1 = rot.matrix_to_quaternion(rotation_about_z(torch.tensor(math.pi / 2, dtype=torch.float64)))
+    a = torch.tensor([[0.0], [0.5], [1.0]], dtype=torch.float64)
+    q = quaternion_slerp(q0.expand(3, 4), q1.expand(3, 4), a)
+    torch.testing.assert_close(q.norm(dim=-1), torch.ones(3, dtype=torch.float64))
+    torch.testing.assert_close(q[0], q0)
+    torch.testing.assert_close(q[2], q1)
+    torch.testing.assert_close(rot.quaternion_to_matrix(q[1]), rotation_about_z(torch.tensor(math.pi / 4, dtype=torch.float64)))
+    # -q1 is the same rotation: the short arc is taken, so the midpoint is the same
+    torch.testing.assert_close(rot.quaternion_to_matrix(quaternion_slerp(q0, -q1, a[1])), rot.quaternion_to_matrix(q[1]))

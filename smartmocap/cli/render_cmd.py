@@ -54,13 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
           help="sequence folder for images and image sizes (default: the fit's config.yaml)")
     field(o, OverlayConfig, "max_side", "--max-side", metavar="PX", help="downscale the pictures to this longest side; 0: full size")
     field(o, OverlayConfig, "workers", "--workers", metavar="N", help="processes; 0: min(cameras, CPU cores)")
-    field(o, OverlayConfig, "body_model", "--body-model", show_default=False,
-          help="body model (default: the fit's config.yaml, else standin)")
     field(o, OverlayConfig, "keypoints", "--no-keypoints", const=False, help="leave the keypoints out")
-    field(o, OverlayConfig, "video", "--no-video", const=False, help="no MP4")
-    field(o, OverlayConfig, "png", "--no-png", const=False, help="no PNG frames")
-    field(o, OverlayConfig, "overwrite", "--overwrite", const=True, help="replace this command's files in --out")
-    field(o, OverlayConfig, "progress", "--no-progress", const=False, help="no progress bar")
+    _shared_fields(o, OverlayConfig)
 
     s = sub.add_parser("scene", help="the 3D reconstruction (body, cameras, trajectories) from a virtual camera",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -78,12 +73,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     field(s, SceneConfig, "azimuth", "--azimuth", metavar="DEG")
     field(s, SceneConfig, "elevation", "--elevation", metavar="DEG")
     field(s, SceneConfig, "zoom", "--zoom", metavar="Z")
-    field(s, SceneConfig, "body_model", "--body-model", show_default=False,
-          help="body model (default: the fit's config.yaml, else standin)")
-    field(s, SceneConfig, "video", "--no-video", const=False, help="no MP4")
-    field(s, SceneConfig, "png", "--no-png", const=False, help="no PNG frames")
-    field(s, SceneConfig, "overwrite", "--overwrite", const=True, help="replace this command's files in --out")
-    field(s, SceneConfig, "progress", "--no-progress", const=False, help="no progress bar")
+    _shared_fields(s, SceneConfig)
+
+
+def _shared_fields(p: argparse.ArgumentParser, cls: type) -> None:
+    """The flags ``overlay`` and ``scene`` share (body model, outputs, overwrite, progress)."""
+    from smartmocap import config
+
+    field = config.add_field_argument
+    field(p, cls, "body_model", "--body-model", show_default=False, help="body model (default: the fit's config.yaml, else standin)")
+    field(p, cls, "video", "--no-video", const=False, help="no MP4")
+    field(p, cls, "png", "--no-png", const=False, help="no PNG frames")
+    field(p, cls, "overwrite", "--overwrite", const=True, help="replace this command's files in --out")
+    field(p, cls, "progress", "--no-progress", const=False, help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:

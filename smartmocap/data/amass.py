@@ -88,31 +88,11 @@ def resample_linear(x: Tensor, src_fps: float, dst_fps: float) -> Tensor:
     return x[i0] * (1 - a) + x[i1] * a
 
 
-def slerp(q0: Tensor, q1: Tensor, a: Tensor) -> Tensor:
-    """Quaternion slerp along the short arc. ``(..., 4), (..., 4), (..., 1) -> (..., 4)``."""
-    d = (q0 * q1).sum(-1, keepdim=True)
-    q1 = torch.where(d < 0, -q1, q1)
-    d = d.abs().clamp(max=1.0)
-    theta = torch.acos(d)
-    s = torch.sin(theta)
-    small = s < 1e-6
-    s_safe = torch.where(small, torch.ones_like(s), s)
-    w0 = torch.where(small, 1 - a, torch.sin((1 - a) * theta) / s_safe)
-    w1 = torch.where(small, a, torch.sin(a * theta) / s_safe)
-    q = w0 * q0 + w1 * q1
-    return q / q.norm(dim=-1, keepdim=True)
-
-
 def resample_rotations(R: Tensor, src_fps: float, dst_fps: float) -> Tensor:
     """Slerp resampling of rotation matrices along dim 0. ``(N, ..., 3, 3) -> (M, ..., 3, 3)``."""
     if abs(src_fps - dst_fps) < 1e-9:
         return R
-    q = rot.matrix_to_quaternion(R)
-    s = torch.as_tensor(resample_times(R.shape[0], src_fps, dst_fps), dtype=R.dtype)
-    i0 = s.floor().long().clamp(max=R.shape[0] - 1)
-    i1 = (i0 + 1).clamp(max=R.shape[0] - 1)
-    a = (s - i0.to(s.dtype)).reshape((-1,) + (1,) * (q.dim() - 1))
-    return rot.quaternion_to_matrix(slerp(q[i0], q[i1], a.expand(q[i0].shape[:-1] + (1,))))
+    return rot.slerp_matrices(R, torch.as_tensor(resample_times(R.shape[0], src_fps, dst_fps), dtype=R.dtype))
 
 
 # ---------------------------------------------------------------------------------------------

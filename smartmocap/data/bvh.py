@@ -16,6 +16,7 @@ to the Z-up metric world.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -224,6 +225,24 @@ def read_bvh(path: str | Path) -> Bvh:
                motion, end_sites)
 
 
+def depth_first_order(parents: Sequence[int]) -> list[int]:
+    """Joint ids in the depth-first order a BVH hierarchy lists them (children by id), from the
+    ``parents`` (-1 for a root)."""
+    children: dict[int, list[int]] = {j: [] for j in range(-1, len(parents))}
+    for j, p in enumerate(parents):
+        children[p].append(j)
+    order: list[int] = []
+
+    def visit(j: int) -> None:
+        order.append(j)
+        for c in children[j]:
+            visit(c)
+
+    for r in children[-1]:
+        visit(r)
+    return order
+
+
 def write_bvh(path: str | Path, bvh: Bvh, precision: int = 6) -> None:
     """Write ``bvh`` as a BVH file (tab-indented, ``precision`` decimals)."""
     children: dict[int, list[int]] = {j: [] for j in range(-1, len(bvh.names))}
@@ -247,16 +266,7 @@ def write_bvh(path: str | Path, bvh: Bvh, precision: int = 6) -> None:
         out.append(f"{ind}}}")
 
     # the file's channel order is the depth-first order; require it to match joint order
-    order: list[int] = []
-
-    def dfs(j: int) -> None:
-        order.append(j)
-        for c in children[j]:
-            dfs(c)
-
-    for r in children[-1]:
-        dfs(r)
-    if order != list(range(len(bvh.names))):
+    if depth_first_order(bvh.parents) != list(range(len(bvh.names))):
         raise ValueError("write_bvh needs joints in depth-first order (as read_bvh returns them)")
     for r in children[-1]:
         emit(r, 0)

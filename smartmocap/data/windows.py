@@ -33,7 +33,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
-from smartmocap.data.amass import TOE_JOINTS, clip_tensors, estimate_floor, read_amass, slerp, sole_offset
+from smartmocap.data.amass import TOE_JOINTS, clip_tensors, estimate_floor, read_amass, sole_offset
 from smartmocap.geometry import rotations as rot
 from smartmocap.errors import InputError
 from smartmocap.geometry.canonical import canonicalize_motion
@@ -169,9 +169,9 @@ class MotionWindowDataset(Dataset):
         a = (t - i0.double()).float()
         J, R, bp = self.joints_w[clip], self.R_global_w[clip], self.body_pose[clip]
         joints = J[i0] + (J[i1] - J[i0]) * a[:, None, None]
-        q, qp = rot.matrix_to_quaternion(R), rot.axis_angle_to_quaternion(bp)
-        R_t = rot.quaternion_to_matrix(slerp(q[i0], q[i1], a[:, None, None].expand(-1, q.shape[1], 1)))
-        bp_t = rot.quaternion_to_axis_angle(slerp(qp[i0], qp[i1], a[:, None, None].expand(-1, qp.shape[1], 1)))
+        R_t = rot.slerp_matrices(R, t)
+        qp = rot.axis_angle_to_quaternion(bp)
+        bp_t = rot.quaternion_to_axis_angle(rot.quaternion_slerp(qp[i0], qp[i1], a[:, None, None].expand(-1, qp.shape[1], 1)))
         joints, R_g, _ = canonicalize_motion(joints, R_t)
         return {"x": motion_features(R_g, joints).float(), "body_pose": bp_t.float(), "clip": clip}
 

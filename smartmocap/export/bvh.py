@@ -37,30 +37,13 @@ import torch
 import yaml
 
 from smartmocap.body.skeleton import BODY_PARENTS, JOINT_INDEX, JOINT_NAMES, NUM_BODY_JOINTS
-from smartmocap.data.bvh import Bvh, motion_from_rotations, write_bvh
+from smartmocap.data.bvh import Bvh, depth_first_order, motion_from_rotations, write_bvh
 from smartmocap.export.common import Z_UP_TO_Y_UP, ExportConfig, ExportSource, write_atomic
 from smartmocap.geometry import rotations as rot
 
 UNITS_PER_M = {"m": 1.0, "cm": 100.0}
 ROTATION_CHANNELS = ["Zrotation", "Xrotation", "Yrotation"]
 ROOT_CHANNELS = ["Xposition", "Yposition", "Zposition", *ROTATION_CHANNELS]
-
-
-def depth_first_order(parents: tuple[int, ...] = BODY_PARENTS) -> list[int]:
-    """SMPL joint ids in the depth-first order a BVH hierarchy lists them (children by id)."""
-    children: dict[int, list[int]] = {j: [] for j in range(-1, len(parents))}
-    for j, p in enumerate(parents):
-        children[p].append(j)
-    order: list[int] = []
-
-    def visit(j: int) -> None:
-        order.append(j)
-        for c in children[j]:
-            visit(c)
-
-    for r in children[-1]:
-        visit(r)
-    return order
 
 
 def end_site_offsets(rest_joints: np.ndarray, rest_vertices: np.ndarray | None, weights: np.ndarray | None
@@ -93,7 +76,7 @@ def build_bvh(global_orient: np.ndarray, body_pose: np.ndarray, transl: np.ndarr
     """The BVH of a motion: axis-angle ``global_orient (N, 3)``, ``body_pose (N, 63)``, ``transl (N, 3)``
     (world, metres), the shape's ``rest_joints (>=22, 3)`` (body frame) -> :class:`Bvh` (module docstring)."""
     s = UNITS_PER_M[units]
-    order = depth_first_order()
+    order = depth_first_order(BODY_PARENTS)
     pos_in_file = {j: k for k, j in enumerate(order)}
     J = np.asarray(rest_joints, dtype=np.float64)
     n = global_orient.shape[0]

@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 import yaml
 
+from smartmocap import config
 from smartmocap.errors import InputError
 
 MANIFEST_KEYS = ("out_root", "defaults", "sequences")
@@ -277,13 +278,7 @@ def validate_manifest(manifest: Manifest) -> None:
 def load_manifest(path: str | Path, out_root: str | Path | None = None, extra_sets: Sequence[str] = ()) -> Manifest:
     """Read, parse (:func:`parse_manifest`) and check (:func:`validate_manifest`) a manifest file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "manifest file not found")
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as e:
-        raise InputError(path, f"invalid YAML: {' '.join(str(e).split())}") from None
-    manifest = parse_manifest(raw, path, out_root, extra_sets)
+    manifest = parse_manifest(config.read_yaml_document(path, "manifest file"), path, out_root, extra_sets)
     validate_manifest(manifest)
     return manifest
 

@@ -216,6 +216,22 @@ def project_to_so3(M: Tensor) -> Tensor:
     return ((U * D[..., None, :]) @ Vh).to(M.dtype)
 
 
+def quaternion_slerp(q0: Tensor, q1: Tensor, a: Tensor) -> Tensor:
+    """Spherical linear interpolation along the short arc, unit quaternions out.
+    ``(..., 4), (..., 4), (..., 1) -> (..., 4)`` (``a = 0`` gives ``q0``, ``a = 1`` gives ``±q1``)."""
+    d = (q0 * q1).sum(-1, keepdim=True)
+    q1 = torch.where(d < 0, -q1, q1)
+    d = d.abs().clamp(max=1.0)
+    theta = torch.acos(d)
+    s = torch.sin(theta)
+    small = s < 1e-6
+    s_safe = torch.where(small, torch.ones_like(s), s)
+    w0 = torch.where(small, 1 - a, torch.sin((1 - a) * theta) / s_safe)
+    w1 = torch.where(small, a, torch.sin(a * theta) / s_safe)
+    q = w0 * q0 + w1 * q1
+    return q / q.norm(dim=-1, keepdim=True)
+
+
 def slerp_matrices(R: Tensor, t: Tensor) -> Tensor:
     """Rotations ``R (T, ..., 3, 3)`` sampled at fractional indices ``t (n,)`` of their first axis
     -> ``(n, ..., 3, 3)``: spherical linear interpolation between the two neighbouring samples
@@ -225,14 +241,4 @@ def slerp_matrices(R: Tensor, t: Tensor) -> Tensor:
     i0 = t.floor().long().clamp(max=T - 1)
     i1 = (i0 + 1).clamp(max=T - 1)
     a = (t - i0.to(t.dtype)).reshape((-1,) + (1,) * (R.dim() - 2))  # (n, 1.., 1) for the quaternions
-    q0, q1 = matrix_to_quaternion(R[i0]), matrix_to_quaternion(R[i1])
-    dot = (q0 * q1).sum(-1, keepdim=True)
-    q1 = torch.where(dot < 0, -q1, q1)
-    dot = dot.abs().clamp(max=1.0)
-    omega = torch.acos(dot)
-    so = torch.sin(omega)
-    near = so < 1e-6
-    w0 = torch.where(near, 1 - a, torch.sin((1 - a) * omega) / torch.where(near, torch.ones_like(so), so))
-    w1 = torch.where(near, a, torch.sin(a * omega) / torch.where(near, torch.ones_like(so), so))
-    q = w0 * q0 + w1 * q1
-    return quaternion_to_matrix(q / q.norm(dim=-1, keepdim=True))
+    return quaternion_to_matrix(quaternion_slerp(matrix_to_quaternion(R[i0]), matrix_to_quaternion(R[i1]), a))
