@@ -18,8 +18,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# ruff, then the layering contracts of pyproject.toml ([tool.importlinter]; docs/ARCHITECTURE.md)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check smartmocap tests benchmarks scripts
+	$(VENV)/bin/lint-imports
 
 test: lint
 	$(PY) -m pytest

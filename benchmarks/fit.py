@@ -38,12 +38,12 @@ import torch
 from tqdm import tqdm
 
 from smartmocap import config
+from smartmocap.data.clips import find_clips
 from smartmocap.data.windows import assign_splits
 from smartmocap.eval.world import world_errors
 from smartmocap.fitting.config import FitConfig
 from smartmocap.fitting.fit import fit
 from smartmocap.io.results import load_result
-from smartmocap.priors.train import find_clips
 from smartmocap.synth.scene import SynthConfig, make_scene
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -112,9 +112,9 @@ def summarize_fit(res, gt) -> dict:
 
 def peer_mvg(scene: Path, seed: int) -> dict | None:
     """Structure from motion on the keypoints + triangulation, aligned on the triangulated keypoints."""
-    from smartmocap.eval.align import procrustes
     from smartmocap.fitting.data import FitData
     from smartmocap.fitting.mvg import relative_cameras
+    from smartmocap.geometry.align import procrustes
     from smartmocap.geometry.rotations import geodesic_angle
     from smartmocap.io.sequence import load_sequence
 

@@ -22,10 +22,10 @@ import torch
 from tqdm import tqdm
 
 from smartmocap.body.model import load_body_model
+from smartmocap.body.motion import features_to_positions, unflatten_features
+from smartmocap.data.clips import find_clips
 from smartmocap.data.windows import MotionWindowDataset, assign_splits
-from smartmocap.geometry.motion import features_to_positions, unflatten_features
 from smartmocap.priors.evaluate import PCACode, mpjpe_cm
-from smartmocap.priors.train import find_clips
 
 
 def windows(ds: MotionWindowDataset, stride: int, max_windows: int, generator: torch.Generator) -> torch.Tensor:

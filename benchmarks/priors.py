@@ -91,9 +91,11 @@ import torch
 from tqdm import tqdm
 
 from smartmocap.body.model import load_body_model
+from smartmocap.body.motion import features_to_positions, features_to_rotations, motion_features
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
+from smartmocap.data.clips import find_clips
+from smartmocap.data.poses import PoseFrameDataset
 from smartmocap.data.windows import MotionWindowDataset, assign_splits
-from smartmocap.geometry.motion import features_to_positions, features_to_rotations, motion_features
 from smartmocap.geometry.rotations import axis_angle_to_matrix
 from smartmocap.priors import DEFAULT_MOTION_PRIOR, DEFAULT_POSE_PRIOR, MotionVAE, PoseVAE
 from smartmocap.priors import evaluate as ev
@@ -106,7 +108,6 @@ from smartmocap.priors.energy import (
     pose_energy,
 )
 from smartmocap.priors.losses import motion_errors, pose_errors_deg
-from smartmocap.priors.train import find_clips
 
 DATASET2_TEST = "dataset-2_*_00[123]"
 POSE_CORRUPTIONS = ("knee_backwards", "elbow_hyperextended", "random_joint")
@@ -599,8 +600,6 @@ def main(argv: list[str] | None = None) -> int:
         for n, p in poses:
             pm = PoseVAE.load(p)
             if pframes is None:
-                from smartmocap.priors.train import PoseFrameDataset
-
                 fr = PoseFrameDataset.from_clips(s.paths).body_pose
                 g = torch.Generator().manual_seed(args.seed + 4)
                 if args.pose_frames and fr.shape[0] > args.pose_frames:

@@ -38,14 +38,14 @@ import torch
 from tqdm import tqdm
 
 from smartmocap.body.model import load_body_model
+from smartmocap.data.clips import find_clips
 from smartmocap.data.windows import assign_splits
 from smartmocap.io.sequence import load_sequence
-from smartmocap.priors.checkpoint import load_checkpoint
-from smartmocap.priors.train import find_clips
 from smartmocap.regressor.evaluate import METRICS, view_errors, view_truth
 from smartmocap.regressor.infer import regress_keypoints, regress_sequence
-from smartmocap.regressor.train import load_regressor
+from smartmocap.regressor.model import load_regressor
 from smartmocap.synth.scene import SynthConfig, make_scene
+from smartmocap.train.checkpoint import load_checkpoint
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "smartmocap" / "assets" / "keypoint_regressor.pt"
 RIGS = ("rich", "phones", "drones", "mono-static", "mono-moving")

@@ -50,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    from smartmocap.render import raster
     from smartmocap.synth.scene import SynthConfig, make_scene
-    from smartmocap.viz import raster
     from smartmocap.viz.overlay import OverlayConfig, body_vertices, load_context, render_overlays, usable_cores
     from smartmocap.viz.scene3d import SceneConfig, render_scene
 

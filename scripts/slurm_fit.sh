@@ -12,8 +12,9 @@
 #
 # Rerunning the same array after a cancellation or a time-out is safe: a task whose entry has a
 # complete result.npz + summary.json does nothing, one with saved stages resumes (--resume).
-# Each task's fit log is OUT_ROOT/<entry out>/fit.log; SLURM's own output (the one status line
-# per task) goes to the --output file below. Array tasks write no shared file: to get
+# Each task runs its entry in a child process (python -m smartmocap.batch.child, fitting the resolved
+# config OUT_ROOT/<entry out>/fit_task.yaml); its fit log is OUT_ROOT/<entry out>/fit.log. SLURM's
+# own output (the one status line per task) goes to the --output file below. Array tasks write no shared file: to get
 # OUT_ROOT/batch_summary.json, run `smartmocap fit --batch MANIFEST --out OUT_ROOT` once afterwards
 # (it skips the finished entries and refits only the failed or missing ones).
 #

@@ -8,9 +8,11 @@ field whose type is itself a dataclass is a nested mapping in YAML and a dotted 
 - :func:`field_docs`, :func:`describe`, :func:`format_fields`: the fields' docs, types and
   defaults, for ``--help-config`` listings and for documentation.
 - :func:`from_dict`, :func:`load`: a validated instance from a mapping / a YAML file plus
-  overrides. Unknown keys are refused with the dotted key and the known keys (and the file);
-  values of the wrong type likewise. Supported types: ``int``, ``float`` (an int or a string
-  such as ``"1e-3"``, which YAML reads as a string, is accepted), ``bool``, ``str``,
+  overrides (a class that sets ``validate_on_load = True`` also has its ``validate(source)``
+  run, so that its value checks fail as it loads). Unknown keys are refused with the dotted
+  key and the known keys (and the file); values of the wrong type likewise. Supported types:
+  ``int``, ``float`` (an int or a string such as ``"1e-3"``, which YAML reads as a string, is
+  accepted), ``bool``, ``str``,
   ``pathlib.Path``, ``Optional[X]`` / ``X | None``, ``Literal[...]`` (the choices),
   ``list[X]`` (a single string where ``list[str]`` is expected is a one-element list),
   ``tuple[X, Y]`` / ``tuple[X, ...]``, ``dict[str, X]``, nested dataclasses and ``Any``.
@@ -345,20 +347,31 @@ def _layer(cls: type, raw: Mapping[str, Any] | None, source: str | Path | None) 
 
 
 def _nest(raw: Mapping[str, Any]) -> dict[str, Any]:
-    """Dotted keys (``{"a.b": 1}``) as nested mappings (``{"a": {"b": 1}}``)."""
+    """Dotted keys (``{"a.b": 1}``) as nested mappings (``{"a": {"b": 1}}``), merged at every depth
+    (``{"a.b.c": 1, "a.b.d": 2}`` keeps both)."""
     out: dict[str, Any] = {}
     for k, v in raw.items():
         if isinstance(k, str) and "." in k and not k.startswith("_"):
             head, rest = k.split(".", 1)
-            sub = out.setdefault(head, {})
-            if not isinstance(sub, dict):
-                sub = out[head] = {}
-            sub.update(_nest({rest: v}))
+            _merge_into(out, head, _nest({rest: v}))
         elif isinstance(v, Mapping) and isinstance(out.get(k), dict):
-            out[k].update(_nest(v))
+            _merge_into(out, k, _nest(v))
         else:
             out[k] = v
     return out
+
+
+def _merge_into(out: dict[str, Any], key: str, sub: dict[str, Any]) -> None:
+    """``out[key]`` merged with the nested mapping ``sub``, recursively (a non-mapping is replaced)."""
+    cur = out.get(key)
+    if not isinstance(cur, dict):
+        out[key] = sub
+        return
+    for k, v in sub.items():
+        if isinstance(v, dict):
+            _merge_into(cur, k, v)
+        else:
+            cur[k] = v
 
 
 def _check_key(cls: type, key: str) -> None:
@@ -379,8 +392,8 @@ def _check_key(cls: type, key: str) -> None:
 
 def from_dict(cls: type[T], raw: Mapping[str, Any], source: str | Path | None = None) -> T:
     """A ``cls`` from a (nested) mapping; dotted keys are accepted too. ``source`` names the
-    file in errors."""
-    return _build(cls, _layer(cls, raw, source))
+    file in errors. Validated like :func:`load`."""
+    return _validated(_build(cls, _layer(cls, raw, source)), source)
 
 
 def read_yaml_document(path: str | Path, what: str = "config file") -> Any:
@@ -440,7 +453,15 @@ def load(cls: type[T], path: str | Path | None = None, *, base: Mapping[str, Any
     merged = layers[0]
     for layer in layers[1:]:
         merged = _merge(merged, layer)
-    return _build(cls, merged)
+    return _validated(_build(cls, merged), path)
+
+
+def _validated(cfg: T, source: str | Path | None) -> T:
+    """``cfg`` after ``cfg.validate(source)`` where its class sets ``validate_on_load`` (e.g.
+    ``FitConfig``): a bad value then fails as the config loads, before any work."""
+    if getattr(type(cfg), "validate_on_load", False):
+        cfg.validate(source)
+    return cfg
 
 
 # ---- output ----------------------------------------------------------------------------------

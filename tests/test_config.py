@@ -13,8 +13,10 @@ import yaml
 
 from smartmocap import config
 from smartmocap.cli.main import main
+from smartmocap.config import _nest
 from smartmocap.errors import InputError
-from smartmocap.priors.train import TrainConfig, load_config
+from smartmocap.fitting.config import FitConfig
+from smartmocap.priors.train_config import TrainConfig, load_config
 from smartmocap.synth.scene import SynthConfig
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "prior"
@@ -203,3 +205,12 @@ def test_train_prior_yaml_files_and_flags(tmp_path, capsys):
         main(["train-prior", "--help-config"])
     listing = capsys.readouterr().out
     assert "log_every (int; default 50)" in listing and "val_pool (list[str]; default ['*'])" in listing
+
+
+def test_dotted_keys_three_levels_deep_with_a_shared_prefix_all_apply():
+    """Two overrides under one nested config (``init.mvg.*``) both reach it."""
+    assert _nest({"a.b.c": 1, "a.b.d": 2}) == {"a": {"b": {"c": 1, "d": 2}}}
+    assert _nest({"a": {"b": {"e": 4}}, "a.b.c": 1}) == {"a": {"b": {"e": 4, "c": 1}}}
+    cfg = config.load(FitConfig, None, overrides={"sequence": "s", "out": "o", "init.mvg.init_pairs": 1,
+                                                  "init.mvg.scale": "baseline"})
+    assert cfg.init.mvg.init_pairs == 1 and cfg.init.mvg.scale == "baseline"

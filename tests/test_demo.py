@@ -11,10 +11,11 @@ import pytest
 
 from smartmocap import config
 from smartmocap.cli.main import main
-from smartmocap.demo import OUTPUTS, DemoConfig, _clear, plan_demo, scale_iterations
+from smartmocap.demo import OUTPUTS, DemoConfig, clear_outputs, plan_demo, scale_iterations
 from smartmocap.errors import InputError
 from smartmocap.io.results import load_result
-from smartmocap.viz.demo_pictures import CANVAS_RGB, camera_picture, person_box, picture_frames, with_inset
+from smartmocap.viz.demo_pictures import camera_picture, person_box, picture_frames, with_inset
+from smartmocap.viz.overlay import CANVAS_RGB
 
 FRAMES = 30
 QUICK = ["--frames", str(FRAMES), "--no-progress", "--set", "fit_iters_scale=0.05", "--set", "pictures_per_camera=2"]
@@ -104,7 +105,7 @@ def test_pictures_show_the_mesh_where_the_truth_keypoints_are(demo):
 
 
 def test_scene_picture_shows_the_fit_and_the_truth(demo):
-    from smartmocap.viz.demo_pictures import MESH_RGB
+    from smartmocap.viz.overlay import MESH_RGB
     from smartmocap.viz.scene3d import CAMERA_PALETTE, TRUTH_LINE_RGB
 
     img = cv2.cvtColor(cv2.imread(str(demo / "pictures" / "scene.png")), cv2.COLOR_BGR2RGB).astype(int)[40:-40]
@@ -143,7 +144,7 @@ def test_overwrite_removes_only_the_demos_own_files(tmp_path):
     (out / "mine.txt").write_text("keep")
     (out / "notes").mkdir()
     plan_demo(DemoConfig(out=str(out), overwrite=True))  # accepted
-    _clear(out)
+    clear_outputs(out)
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "notes"]
     plan_demo(DemoConfig(out=str(tmp_path / "empty")))  # a missing folder is fine
 
@@ -190,3 +191,35 @@ def test_a_zoomed_detail_shows_the_same_mesh_larger():
     detail = draw(scale=10.0, offset=(500 * 10.0 - 50, 500 * 10.0 - 100), size=(100, 200))
     assert (np.abs(detail[100, 50].astype(int) - CANVAS_RGB).sum()) > 30  # the square fills the detail's centre
     assert (np.abs(detail[5, 5].astype(int) - CANVAS_RGB).sum()) > 30  # 10x: 100 x 200 px, the whole detail
+
+
+def test_the_report_document_renders_to_markdown_and_html(tmp_path):
+    from smartmocap.demo.document import (
+        Bold,
+        Bullets,
+        Code,
+        CodeBlock,
+        Document,
+        Figures,
+        Lines,
+        Link,
+        Paragraph,
+        Picture,
+        Section,
+        Table,
+        to_html,
+        to_markdown,
+    )
+
+    cv2.imwrite(str(tmp_path / "p.png"), np.zeros((2, 2, 3), np.uint8))
+    doc = Document("T", [Paragraph(["a ", Code("x<y"), " ", Bold("b")]), CodeBlock("cmd --x")], [
+        Section("S", [Lines([["one"], ["two"]]), Table(["k", "v"], [["a", "1.5 ± 0.2"]]),
+                      Bullets([[Link("l", "u.html")]]), Figures([Picture("p.png", "cap"), Picture("no.png", "gone")])])])
+    assert to_markdown(doc) == ("# T\n\na `x<y` **b**\n\n```\ncmd --x\n```\n\n## S\n\none  \ntwo\n\n"
+                                "| k | v |\n|---|---|\n| a | 1.5 ± 0.2 |\n\n- [l](u.html)\n\n![cap](p.png) ![gone](no.png)\n")
+    page = to_html(doc, tmp_path)
+    assert page.startswith("<!DOCTYPE html>") and "<title>T</title>" in page and "<h1>T</h1>\n" in page
+    assert "<p>a <code>x&lt;y</code> <b>b</b></p>" in page and "<p>one<br>\ntwo</p>" in page
+    assert "<th>k</th>" in page and '<td class="num">1.5 ± 0.2</td>' in page and '<a href="u.html">l</a>' in page
+    assert page.count('src="data:image/png;base64,') == 1 and 'src="no.png"' in page  # a missing picture stays a link
+    assert "$" not in page  # the template's fields are all filled

@@ -400,7 +400,7 @@ def _render_front_view(width: int = 480, height: int = 640, fill: float = 0.8, a
     ``synth --images``), a body 256 px tall still, one 128 px tall no longer reliably."""
     from smartmocap.body.skeleton import JOINT_INDEX
     from smartmocap.geometry.rotations import axis_angle_to_matrix
-    from smartmocap.viz.raster import composite, project, render_mesh_rgba
+    from smartmocap.render.raster import composite, project, render_mesh_rgba
 
     m = load_body_model("standin")
     reg = KeypointRegressor(m, "MEDIAPIPE_POSE_33")

@@ -1,10 +1,10 @@
-"""Procrustes alignment (eval/align.py): known similarity transforms are recovered exactly."""
+"""Procrustes alignment (geometry/align.py): known similarity transforms are recovered exactly."""
 
 from __future__ import annotations
 
 import torch
 
-from smartmocap.eval.align import procrustes, procrustes_align
+from smartmocap.geometry.align import procrustes, procrustes_align
 from smartmocap.geometry.rotations import random_rotation
 
 

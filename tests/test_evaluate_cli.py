@@ -128,8 +128,7 @@ def test_without_truth_reports_residuals_jitter_and_foot_skating(scene, tmp_path
     assert ev["overall"]["jitter_m_s3"]["n"] == FRAMES - 10 - 3
     assert ev["overall"]["foot_skate_cm_s"]["mean"] is not None
     # the residuals are those the fitter writes (keypoint_residuals), from the same keypoints
-    from smartmocap.eval.metrics import reprojection
-    from smartmocap.fitting.fit import keypoint_residuals
+    from smartmocap.eval.metrics import keypoint_residuals, reprojection
 
     gt = load_result(scene / "gt.npz")
     gt["kp2d_pred"] = reprojection(gt)  # a synthetic scene has no lens distortion

@@ -15,7 +15,7 @@ from smartmocap.cli.main import main
 from smartmocap.errors import InputError
 from smartmocap.eval.world import world_errors
 from smartmocap.fitting.config import FitConfig, default_fit_config
-from smartmocap.fitting.fit import fit
+from smartmocap.fitting.fit import StageEvent, fit, stage_names
 from smartmocap.io.results import load_result
 from smartmocap.synth.scene import SynthConfig, make_scene
 
@@ -81,13 +81,22 @@ def test_outputs_and_static_cameras(ring3_fit):
 def test_resume_after_an_interrupted_stage_equals_an_uninterrupted_run(ring3, ring3_fit, tmp_path):
     out = tmp_path / "fit"
     cfg = _fast_cfg(ring3, out)
-    fit(cfg)
+    events: list[StageEvent] = []
+    fit(cfg, on_stage=events.append)
+    # one event per stage, in order, named as stage_names says and as the stage files are
+    names = stage_names(cfg, 40, 30.0)
+    assert names[:2] == ["init", "chunks"] and names[-1] == "final" and len(names) >= 4  # 40 frames: 2 chunks, 1 level
+    assert [(e.index, e.name, e.total, e.resumed) for e in events] == [(k, n, len(names), False) for k, n in enumerate(names)]
+    assert all(e.seconds >= 0 for e in events)
+    assert sorted(p.name for p in (out / "stages").glob("*.npz")) == sorted(f"{k}_{n}.npz" for k, n in enumerate(names))
     # interrupt: the final stage and the result never got written
     final = sorted((out / "stages").glob("*_final.*"))
     for f in final + [out / "result.npz"]:
         f.unlink()
     cfg.resume = True
-    fit(cfg)
+    events.clear()
+    fit(cfg, on_stage=events.append)
+    assert [(e.name, e.resumed) for e in events] == [(n, n != "final") for n in names]
     a, b = load_result(ring3_fit / "result.npz"), load_result(out / "result.npz")
     for k in ("joints", "transl", "R_w2c", "t_w2c", "betas"):
         assert np.array_equal(a[k], b[k]), k
@@ -109,6 +118,18 @@ def test_bad_input_is_named_before_any_work(ring3, tmp_path, capsys):
     rc = main(["fit", str(ring3), "--out", str(out), "--known-cameras", "--no-progress"])
     assert rc == 2 and "extrinsics" in capsys.readouterr().err
     assert not (out / "result.npz").exists()
+
+
+def test_a_bad_config_value_fails_as_the_config_loads(tmp_path, capsys):
+    """motion_energy (checked by the prior's energy, after initialization, before) fails at load:
+    the sequence does not even exist, and the config's error comes first."""
+    missing = tmp_path / "no-such-sequence"
+    with pytest.raises(InputError, match="motion_energy must be one of .*'mu3'"):
+        default_fit_config(str(missing), str(tmp_path / "fit"), motion_energy="mu3")
+    rc = main(["fit", str(missing), "--out", str(tmp_path / "fit"), "--set", "motion_energy=mu3", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "motion_energy must be one of" in err and "no-such-sequence" not in err
+    assert not (tmp_path / "fit").exists()
 
 
 def test_cli_fits_a_phones_scene_and_refuses_to_clobber(tmp_path):

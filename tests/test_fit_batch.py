@@ -1,5 +1,6 @@
 """Batch fitting (`smartmocap fit --batch`): manifest checks, the run / skip / resume plan,
-`--index`, a runner that survives failing entries (with a stand-in command), and one real batch."""
+`--index`, a runner that survives failing entries (with a stand-in command), and one real batch
+whose processes fit the configs the runner wrote."""
 
 from __future__ import annotations
 
@@ -12,11 +13,10 @@ import pytest
 import yaml
 
 from smartmocap import config
-from smartmocap.cli.main import main
-from smartmocap.errors import InputError
-from smartmocap.fitting.batch import (
+from smartmocap.batch import (
     Task,
-    fit_command,
+    child_command,
+    format_report,
     load_manifest,
     parse_manifest,
     plan_batch,
@@ -24,7 +24,10 @@ from smartmocap.fitting.batch import (
     run_batch,
     run_manifest,
     select_index,
+    task_config,
 )
+from smartmocap.cli.main import main
+from smartmocap.errors import InputError
 from smartmocap.fitting.config import DEFAULT_CONFIG_FILE, FitConfig
 from smartmocap.synth.scene import SynthConfig, make_scene
 
@@ -99,9 +102,13 @@ def test_manifest_resolves_paths_and_merges_defaults(seqs, tmp_path):
     assert again.entries == man.entries and again.out_root == man.out_root
     m3 = write_manifest(seqs / "m3.yaml", {"sequences": ["walk1"]})
     assert load_manifest(m3, out_root=tmp_path).entries[0].config == DEFAULT_CONFIG_FILE  # no config: the shipped one
-    argv = fit_command(Task(b, "resume"))
-    assert argv[argv.index("--out") + 1] == str(b.out) and "--resume" in argv and "--frames=0:20" in argv
-    assert argv[-2:] == ["--set=chunk_overlap=5", "--set=seed=4"] and "--config" in argv
+    # what each entry's process fits: the config file, the entry's settings, the sets in order, the plan's action
+    cfg = task_config(Task(b, "resume"))
+    assert cfg.out == str(b.out) and cfg.resume and not cfg.overwrite and cfg.frames == "0:20" and not cfg.progress
+    assert cfg.chunk_overlap == 5 and cfg.seed == 4  # fast.yaml's seed 3, then defaults.set, then the entry's set
+    first = task_config(Task(a, "run"))
+    assert first.seed == 3 and first.cameras == ["cam1", "cam2"] and first.device == "cpu" and not first.resume
+    assert child_command(Task(b, "resume"))[1:] == ["-m", "smartmocap.batch.child", str(b.out / "fit_task.yaml")]
 
 
 @pytest.mark.parametrize("data, entry, problem", [
@@ -155,7 +162,7 @@ def test_plan_skips_finished_entries_and_resumes_partial_ones(seqs, tmp_path):
     assert [t.action for t in plan_batch(man.entries, overwrite=True)] == ["overwrite"] * 3
     (done / "summary.json").unlink()  # interrupted between result.npz and summary.json
     assert plan_batch(man.entries)[0].action == "resume"
-    assert "--overwrite" in fit_command(plan_batch(man.entries, overwrite=True)[0])
+    assert task_config(plan_batch(man.entries, overwrite=True)[0]).overwrite
 
 
 def test_index_picks_one_entry_and_refuses_one_out_of_range(seqs, tmp_path, capsys):
@@ -175,8 +182,6 @@ def test_index_picks_one_entry_and_refuses_one_out_of_range(seqs, tmp_path, caps
 # ---- the runner --------------------------------------------------------------------------------
 
 def test_runner_finishes_the_good_entries_and_lists_the_failures(seqs, tmp_path):
-    from smartmocap.fitting.batch import format_report
-
     root = tmp_path / "runs"
     m = write_manifest(seqs / "m.yaml", {"sequences": ["bad", "walk1", "segv", "walk2"]})
     report = run_manifest(m, root, workers=2, command=fake_fit, progress=False)
@@ -235,6 +240,7 @@ def test_cli_batch_fits_a_tiny_scene_and_lists_a_bad_one(tmp_path, capsys):
     assert res["joints"].shape[0] == 25
     fitted = config.load(FitConfig, root / "ring" / "config.yaml")
     assert fitted.sequence == str(data / "ring") and fitted.final.phases[0].iters == 30 and not fitted.progress
+    assert config.load(FitConfig, root / "ring" / "fit_task.yaml") == fitted  # the process fitted the runner's config
     assert "no person detected" in (root / "empty" / "fit.log").read_text()
     summary = json.loads((root / "batch_summary.json").read_text())
     assert [e["status"] for e in summary["entries"]] == ["failed", "ok"]

@@ -6,6 +6,8 @@ import torch
 
 from smartmocap.body.model import load_body_model
 from smartmocap.fitting import chunks as ch
+from smartmocap.fitting.state import State
+from smartmocap.fitting.stitch import merge_group, pad_states, split_state, stitch_groups, to_chunk_worlds
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.canonical import apply_to_rotations, apply_transform, canonical_transform
 from smartmocap.synth.motion import builtin_motion, ground_motion, motion_tensors
@@ -387,8 +389,9 @@ def test_hierarchical_stitching(body):
     groups = ch.group_starts(len(starts), 2)
     level = []
     for grp in groups:
-        merged, first, R, t = ch.stitch_group(motion, starts, grp, pr)
-        assert first == starts[grp[0]]
+        # as the fitter stitches a group (fitting/stitch.py merge_group): its chunks, their starts, their rest pelvis
+        merged, R, t = ch.stitch([motion.select([g]) for g in grp], [starts[g] for g in grp], None, pr[grp])
+        first = starts[grp[0]]
         assert merged.length == starts[grp[-1]] + L - first
         g0 = grp[0]
         _check_merged(body, merged, _expected(truth, Rw[g0], tw[g0]), slice(first, first + merged.length))
@@ -400,6 +403,61 @@ def test_hierarchical_stitching(body):
     _check_merged(body, final, _expected(truth, Rw[0], tw[0]))
     flat, _, _ = ch.stitch(motion, starts, T, pr)
     assert float((final.joints - flat.joints).abs().max()) < 1e-9
+
+
+class _ZeroPoseVAE:
+    """A stand-in pose VAE for stitching: ``mu`` of axis-angle poses ``(T, 21, 3)`` -> zeros ``(T, 32)``."""
+
+    def mu(self, aa):
+        return torch.zeros(aa.shape[0], 32, dtype=aa.dtype)
+
+
+def _sequence_state(body, T, seed=0):
+    """A one-problem fit State of a known motion at the mean shape (betas 0) seen by a static and a
+    moving camera (as the fitter holds it after initialization)."""
+    m = builtin_motion(T, rng=np.random.default_rng(seed))
+    m.betas = np.zeros(10)
+    m = ground_motion(m, body, per_frame=True)
+    betas, go, bp, transl = motion_tensors(m, dtype=F64)
+    g = _gen(seed)
+    R_static = rot.random_rotation((1,), generator=g, dtype=F64).expand(T, 3, 3)
+    t_static = torch.tensor([0.3, -0.2, 6.0], dtype=F64).expand(T, 3)
+    R_moving = rot.random_rotation((T,), generator=g, dtype=F64)
+    t_moving = torch.randn(T, 3, generator=g, dtype=F64) + torch.tensor([0.0, 0.0, 5.0], dtype=F64)
+    R_w2c, t_w2c = torch.stack([R_static, R_moving]), torch.stack([t_static, t_moving])
+    return State(go[None], bp[None], torch.zeros(1, T, 32, dtype=F64), transl[None], betas[:1], R_w2c[None], t_w2c[None],
+                 [0], [T]), torch.tensor([False, True])
+
+
+def test_the_fitters_group_stitching_reproduces_motion_and_cameras(body):
+    """``fitting/stitch.py`` as the fitter runs it: a sequence cut into chunks, each moved with its
+    cameras into the ground frame of its own first frame, merges back into the sequence in chunk
+    0's world; the static camera keeps one pose."""
+    T, L = 40, 25
+    seq, moving = _sequence_state(body, T)
+    starts = ch.chunk_starts(T, L, 10)
+    chunks = to_chunk_worlds(split_state(seq, starts, L), body)
+    assert chunks.starts == starts and chunks.lengths == [L] * len(starts)
+    merged, first, span = merge_group(chunks, list(range(len(starts))), moving, body, _ZeroPoseVAE())
+    assert (first, span) == (0, T) and merged.starts == [0] and merged.lengths == [T]
+    # expected: the whole sequence in chunk 0's world
+    exp = to_chunk_worlds(seq, body)
+    for k in ("global_orient", "body_pose", "transl", "R_w2c", "t_w2c"):
+        assert float((getattr(merged, k) - getattr(exp, k)).abs().max()) < 1e-6, k
+    assert float((merged.R_w2c[0, 0] - merged.R_w2c[0, 0, :1]).abs().max()) == 0.0  # one static pose
+    # one stitching level of two groups: stacked, padded with each one's last frame, each in its own world
+    T2 = 85
+    seq2, moving2 = _sequence_state(body, T2, seed=1)
+    starts2 = ch.chunk_starts(T2, L, 10)
+    chunks2 = to_chunk_worlds(split_state(seq2, starts2, L), body)
+    groups = ch.group_starts(len(starts2), 3)
+    level = stitch_groups(chunks2, groups, moving2, body, _ZeroPoseVAE())
+    singles = [merge_group(chunks2, g, moving2, body, _ZeroPoseVAE())[0] for g in groups]
+    assert level.starts == [s.starts[0] for s in singles] and level.lengths == [s.lengths[0] for s in singles]
+    padded = pad_states(singles)
+    n = singles[-1].lengths[0]
+    assert torch.equal(padded.transl[-1, n:], singles[-1].transl[0, -1:].expand(padded.transl.shape[1] - n, 3))
+    assert torch.equal(level.body_pose, padded.body_pose)  # to_chunk_worlds moves the root and cameras only
 
 
 def test_chain_to_first_joint_weights_and_errors():

@@ -122,18 +122,18 @@ def test_reprojection_gm_bounded_l2_grows():
     prev_l2 = 0.0
     for r in (10.0, 1e3, 1e6):
         pred = torch.tensor([[[[r, 0.0]]]], dtype=D)
-        gm = reprojection(pred, obs, conf, robust="gm").item()
+        gm = reprojection(pred, obs, conf, robust="gm", sigma_px=100.0).item()
         l2 = reprojection(pred, obs, conf, robust="l2").item()
         assert gm < s2 and l2 == pytest.approx(r * r) and l2 > prev_l2
         prev_l2 = l2
-    assert reprojection(torch.tensor([[[[1e30, 0.0]]]], dtype=D), obs, conf, robust="gm").item() <= s2
+    assert reprojection(torch.tensor([[[[1e30, 0.0]]]], dtype=D), obs, conf, robust="gm", sigma_px=100.0).item() <= s2
     # float32, residual large enough that r^2 * sigma^2 would overflow: still finite, gradient finite
     pred = torch.tensor([[[[1e18, 0.0]]]], dtype=torch.float32)
-    e, (g,) = _finite_grad(lambda p: reprojection(p, obs.float(), conf.float(), robust="gm"), pred)
+    e, (g,) = _finite_grad(lambda p: reprojection(p, obs.float(), conf.float(), robust="gm", sigma_px=100.0), pred)
     assert e.item() == pytest.approx(s2, rel=1e-5)
     # the GM gradient of an outlier is small, the l2 one grows with the residual
     p = torch.tensor([[[[1e4, 0.0]]]], dtype=D)
-    _, (g_gm,) = _finite_grad(lambda q: reprojection(q, obs, conf, robust="gm"), p)
+    _, (g_gm,) = _finite_grad(lambda q: reprojection(q, obs, conf, robust="gm", sigma_px=100.0), p)
     _, (g_l2,) = _finite_grad(lambda q: reprojection(q, obs, conf, robust="l2"), p)
     assert g_gm.abs().max() < 1.0 < g_l2.abs().max()
 
@@ -144,7 +144,7 @@ def test_reprojection_behind_camera_penalty():
     pred = torch.tensor([[[[1e9, float("nan")], [2.0, 0.0]]]], dtype=D)  # first point's pixels meaningless
     depth = torch.tensor([[[-0.5, 2.0]]], dtype=D, requires_grad=True)
     s2 = 100.0 ** 2
-    e = reprojection(pred, obs, conf, robust="gm", depth=depth)
+    e = reprojection(pred, obs, conf, robust="gm", sigma_px=100.0, depth=depth)
     expect = (s2 * (1 + 1e-3 + 0.5) + s2 * 4 / (4 + s2)) / 2
     assert e.item() == pytest.approx(expect, rel=1e-12)
     e.backward()
@@ -201,8 +201,8 @@ def walk():
 
 def _windows(joints, R, starts, size=25):
     """Canonical windows (W, 25, 22, 9) the way the prior's training windows are made."""
+    from smartmocap.body.motion import motion_features
     from smartmocap.geometry.canonical import canonicalize_motion
-    from smartmocap.geometry.motion import motion_features
 
     idx = torch.tensor(starts)[:, None] + torch.arange(size)
     j, r, _ = canonicalize_motion(joints[idx], R[idx])
@@ -217,7 +217,7 @@ def motion_model():
 
 
 def test_windows_match_smpl_motion_features(walk):
-    from smartmocap.geometry.motion import smpl_motion_features
+    from smartmocap.body.motion import smpl_motion_features
 
     body, (go, bp, tr), joints, R = walk
     x = _windows(joints, R, [7])

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from smartmocap.fitting import mvg
-from smartmocap.fitting.mvg import MvgResult, relative_cameras
+from smartmocap import config
+from smartmocap.fitting.config import FitConfig, MvgConfig
+from smartmocap.fitting.mvg import MvgResult, relative_cameras, structure_spread
+from smartmocap.fitting.mvg_solvers import essential_pose, normalize_pixels, sampson_distance, to_pixels
 from smartmocap.io.sequence import load_sequence
 from smartmocap.synth.scene import SynthConfig, make_scene
 
@@ -48,9 +50,13 @@ class Scene:
         self.kp3d = gt["keypoints3d"].astype(np.float64)
         assert np.array_equal(gt["moving"], self.moving)
 
-    def run(self, seed: int = 0, kp2d: np.ndarray | None = None, **kw) -> MvgResult:
+    def run(self, seed: int = 0, kp2d: np.ndarray | None = None, dist: np.ndarray | None = None,
+            keypoint_format=None, **options) -> MvgResult:
+        """``relative_cameras`` on the scene; ``options``: ``MvgConfig`` fields."""
         kp2d = self.seq.kp2d_obs if kp2d is None else kp2d
-        return relative_cameras(kp2d, self.K, kw.pop("dist", self.dist), self.moving, rng=np.random.default_rng(seed), **kw)
+        return relative_cameras(kp2d, self.K, self.dist if dist is None else dist, self.moving,
+                                rng=np.random.default_rng(seed), keypoint_format=keypoint_format,
+                                options=MvgConfig(**options))
 
 
 def _static_errors(sc: Scene, res: MvgResult) -> dict:
@@ -214,11 +220,11 @@ def test_lens_distortion_is_removed(scenes):
     dist = np.tile([-0.25, 0.08, 1e-3, -5e-4, -0.01], (len(sc.K), 1))
     kp = sc.seq.kp2d_obs.astype(np.float64).copy()
     # distort the (undistorted) synthetic detections
-    xn = mvg._normalize(kp, sc.K, None)
+    xn = normalize_pixels(kp, sc.K, None)
     for c in range(len(kp)):
-        kp[c, ..., :2] = mvg._to_pixels(xn[c], sc.K[c], dist[c])
+        kp[c, ..., :2] = to_pixels(xn[c], sc.K[c], dist[c])
     # round trip of the pixel model
-    np.testing.assert_allclose(mvg._normalize(kp, sc.K, dist), xn, atol=1e-9)
+    np.testing.assert_allclose(normalize_pixels(kp, sc.K, dist), xn, atol=1e-9)
     res = sc.run(kp2d=kp, dist=dist)
     err = _static_errors(sc, res)
     assert err["rel_deg"].max() < 3.0 and err["centre_pct"].max() < 5.0
@@ -311,12 +317,12 @@ def test_sampson_distance_zero_on_the_epipolar_geometry_and_known_off_it():
     x1 = X[:, :2] / X[:, 2:]
     Y = X @ R.T + t
     x2 = Y[:, :2] / Y[:, 2:]
-    assert np.allclose(mvg._sampson(E, x1, x2), 0.0, atol=1e-12)
+    assert np.allclose(sampson_distance(E, x1, x2), 0.0, atol=1e-12)
     # t along x: epipolar lines in image 2 are horizontal for points at infinity ... a vertical shift
     # of one point moves it off its line by about that shift (first-order Sampson distance)
     x2b = x2.copy()
     x2b[0, 1] += 1e-3
-    d = mvg._sampson(E, x1, x2b)
+    d = sampson_distance(E, x1, x2b)
     assert 0.3e-3 < d[0] < 1e-3 and np.allclose(d[1:], 0.0, atol=1e-12)
 
 
@@ -331,7 +337,7 @@ def test_essential_recovers_the_pose_with_outliers():
     x2 = Y[:, :2] / Y[:, 2:] + rng.normal(0, 1e-3, (400, 2))
     out = rng.random(400) < 0.3
     x2[out] = rng.uniform(-0.3, 0.3, (int(out.sum()), 2))
-    Re, te, inl = mvg._essential(x1, x2, 3e-3, np.random.default_rng(0))
+    Re, te, inl = essential_pose(x1, x2, 3e-3, np.random.default_rng(0))
     assert _rot_deg(Re, R) < 1.0 and float(te @ t) > 0.99
     assert inl[~out].mean() > 0.9 and inl[out].mean() < 0.2
 
@@ -364,8 +370,6 @@ def test_real_detector_noise(tmp_path):
 
 
 def test_structure_spread_is_the_principal_standard_deviations():
-    from smartmocap.fitting.mvg import structure_spread
-
     rng = np.random.default_rng(0)
     P = rng.standard_normal((400, 25, 3)) * np.array([0.1, 0.6, 0.05])  # a thin vertical-ish stick
     R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
@@ -378,3 +382,30 @@ def test_structure_spread_is_the_principal_standard_deviations():
     s = structure_spread(line)
     np.testing.assert_allclose(s, [np.std(np.arange(10.0)), 0.0, 0.0], atol=1e-9)
     assert np.isnan(structure_spread(np.full((2, 1, 3), np.nan))).all()
+
+
+def test_keyword_overrides_are_options(scenes):
+    """``relative_cameras(..., name=value)`` replaces that field of ``options`` (the keywords of the
+    former signature keep working); an unknown name is a TypeError."""
+    sc = scenes["static-ring"]
+    args = (sc.seq.kp2d_obs, sc.K, sc.dist, sc.moving)
+    a = relative_cameras(*args, rng=np.random.default_rng(1), options=MvgConfig(init_pairs=1, min_conf=0.5))
+    b = relative_cameras(*args, rng=np.random.default_rng(1), options=MvgConfig(min_conf=0.5), init_pairs=1)
+    c = relative_cameras(*args, rng=np.random.default_rng(1), init_pairs=1, min_conf=0.5)
+    for r in (b, c):
+        for name in ("R_w2c", "t_w2c", "points_w", "reprojection_px"):
+            assert np.array_equal(getattr(a, name), getattr(r, name), equal_nan=True), name
+    assert len(a.info["initial_pairs_tried"]) == 1
+    with pytest.raises(TypeError):
+        relative_cameras(*args, not_a_knob=1)
+
+
+def test_options_are_the_fit_configs_init_mvg():
+    """``MvgConfig`` is ``init.mvg`` of the fit config: every field documented, set from YAML."""
+    assert FitConfig().init.mvg == MvgConfig()
+    fields = {fi.key: fi for fi in config.describe(FitConfig) if fi.key.startswith("init.mvg.")}
+    assert {"init.mvg.min_conf", "init.mvg.scale", "init.mvg.ransac_px", "init.mvg.init_pairs"} <= set(fields)
+    assert all(fi.doc for fi in fields.values()), [k for k, fi in fields.items() if not fi.doc]
+    cfg = config.from_dict(FitConfig, {"init": {"mvg": {"init_pairs": 1, "scale": "baseline", "smooth_rot": 0}}})
+    assert cfg.init.mvg == MvgConfig(init_pairs=1, scale="baseline", smooth_rot=0.0)
+    assert isinstance(cfg.init.mvg.smooth_rot, float)

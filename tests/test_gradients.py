@@ -13,10 +13,10 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
+from smartmocap.body import motion
 from smartmocap.body.model import BodyModel, load_body_model
 from smartmocap.body.skeleton import NUM_BODY_JOINTS, NUM_JOINTS
 from smartmocap.geometry import canonical as can
-from smartmocap.geometry import motion
 from smartmocap.geometry import rotations as rot
 
 F64 = torch.float64

@@ -4,9 +4,9 @@ from types import SimpleNamespace
 import pytest
 import torch
 
+from smartmocap.body import motion
 from smartmocap.body.skeleton import PARENTS
 from smartmocap.geometry import canonical as can
-from smartmocap.geometry import motion
 from smartmocap.geometry import rotations as rot
 
 F64 = torch.float64

@@ -4,10 +4,17 @@ import pytest
 import torch
 
 import smartmocap
+from smartmocap.body.motion import flatten_features
 from smartmocap.errors import InputError
-from smartmocap.geometry.motion import flatten_features
-from smartmocap.priors import MotionVAE, MotionVAEConfig
-from smartmocap.priors.checkpoint import export_weights, make_checkpoint, save_checkpoint
+from smartmocap.priors import MotionVAE, MotionVAEConfig, PoseVAE
+from smartmocap.regressor.model import BodyRegressor
+from smartmocap.train.checkpoint import (
+    export_weights,
+    load_checkpoint,
+    load_model_checkpoint,
+    make_checkpoint,
+    save_checkpoint,
+)
 
 
 def _small(seed=0, D=16, L=8):
@@ -121,11 +128,24 @@ def test_load_errors_name_the_file(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(InputError, match="junk.pt"):
         MotionVAE.load(tmp_path / "junk.pt")
-    from smartmocap.priors import PoseVAE
-
     save_checkpoint(tmp_path / "p.pt", make_checkpoint(PoseVAE(), None, {}, 0, 0, 0.0))
     with pytest.raises(InputError, match="pose_vae"):
         MotionVAE.load(tmp_path / "p.pt")
+
+
+def test_checkpoints_are_class_based(tmp_path):
+    # the kind strings are the stored format (shipped weights, users' checkpoints)
+    assert (MotionVAE.kind, PoseVAE.kind, BodyRegressor.kind) == ("motion_vae", "pose_vae", "keypoint_regressor")
+    m = _small(seed=3)
+    m.save(tmp_path / "m.pt", {"prior": "motion"})
+    ck = load_checkpoint(tmp_path / "m.pt")
+    assert ck["kind"] == "motion_vae" and ck["optimizer_state"] is None and ck["stats"]["mean"].shape == (198,)
+    m2 = load_model_checkpoint(tmp_path / "m.pt", MotionVAE)
+    assert isinstance(m2, MotionVAE) and not m2.training and m2.train_config == {"prior": "motion"}
+    assert torch.equal(m2.enc.mu.weight, m.enc.mu.weight)
+    with pytest.raises(InputError, match="checkpoint holds a motion_vae, not a pose_vae"):
+        PoseVAE.load(tmp_path / "m.pt")
+    assert make_checkpoint(PoseVAE(), None, {}, 0, 0, 0.0)["stats"] is None
 
 
 def test_dropout_keeps_the_checkpoint_layout_and_is_off_in_eval():
@@ -144,7 +164,6 @@ def test_shipped_priors_load_and_state_their_training_split():
     """The shipped weights ship with the package (a missing file fails) and carry the config
     they were trained with: dataset-2's test takes excluded, windows re-floored."""
     from smartmocap.priors import load_default_motion_prior, load_default_pose_prior
-    from smartmocap.priors.checkpoint import load_checkpoint
     from smartmocap.priors.energy import DEFAULT_ENERGY, motion_energy
 
     motion, pose = load_default_motion_prior(), load_default_pose_prior()

@@ -5,7 +5,7 @@ import torch
 
 from smartmocap.geometry import rotations as rot
 from smartmocap.priors import PoseVAE, PoseVAEConfig
-from smartmocap.priors.checkpoint import make_checkpoint, save_checkpoint
+from smartmocap.train.checkpoint import make_checkpoint, save_checkpoint
 
 
 def _model(seed=0):

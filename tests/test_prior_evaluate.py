@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from smartmocap.body.model import load_body_model
+from smartmocap.body.motion import features_to_positions, motion_features
 from smartmocap.body.skeleton import JOINT_INDEX as JI
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.canonical import canonicalize_motion
-from smartmocap.geometry.motion import features_to_positions, motion_features
 from smartmocap.priors import evaluate as ev
 
 

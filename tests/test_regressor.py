@@ -24,6 +24,8 @@ from smartmocap.regressor.normalize import fill_nearest, normalize_keypoints, pi
 from smartmocap.regressor.synthesis import ParamWindowDataset, ViewSamplerConfig, render_views, union_regressor
 from smartmocap.regressor.task import LossWeights, RegressorTask, RenderedViews
 from smartmocap.regressor.train import RegressorTrainConfig, load_config, train_regressor
+from smartmocap.train.checkpoint import load_checkpoint
+from smartmocap.train.loop import LoopConfig
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "regressor"
 
@@ -260,8 +262,6 @@ def test_a_tiny_model_overfits_a_handful_of_windows(tmp_path, body):
     torch.manual_seed(0)
     first = task.loss(BodyRegressor(cfg.net), torch.utils.data.default_collate([fixed[i] for i in range(8)]),
                       torch.device("cpu"), None, 0.0)[0].item()
-    from smartmocap.priors.checkpoint import load_checkpoint
-
     model = BodyRegressor.from_model_config(load_checkpoint(run / "last.pt")["model_config"])
     model.load_state_dict(load_checkpoint(run / "last.pt")["model_state"])
     model.eval()
@@ -269,6 +269,17 @@ def test_a_tiny_model_overfits_a_handful_of_windows(tmp_path, body):
                      torch.device("cpu"), None, 0.0)[0].item()
     assert last < first / 10, (first, last)
     assert (run / "weights.pt").is_file() and (run / "config.yaml").is_file() and (run / "loss.png").is_file()
+
+
+def test_the_loop_takes_its_settings_from_the_training_configs():
+    from dataclasses import fields
+
+    from smartmocap.priors.train_config import TrainConfig
+
+    for cfg in (RegressorTrainConfig(), TrainConfig()):
+        loop = LoopConfig.from_run_config(cfg)
+        assert all(getattr(loop, f.name) == getattr(cfg, f.name) for f in fields(LoopConfig))
+    assert LoopConfig.from_run_config(RegressorTrainConfig()).epochs == 20
 
 
 def test_shipped_config_loads_and_bad_values_are_named(tmp_path):

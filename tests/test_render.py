@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from smartmocap.cli.main import main
-from smartmocap.viz.render import draw_keypoints, render_mesh
+from smartmocap.render.painter import draw_keypoints, render_mesh
 
 K = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
 

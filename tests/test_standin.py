@@ -28,6 +28,9 @@ def test_deterministic_and_equals_shipped_asset(gen):
                 scale = np.abs(gen[k]).max()
                 np.testing.assert_allclose(shipped[k], gen[k], rtol=0, atol=1e-6 * scale,
                                            err_msg=f"shipped {k} differs: regenerate the asset")
+            elif np.asarray(gen[k]).dtype.kind == "f":  # float sums: a numpy build may flip bits of near-zero values
+                np.testing.assert_allclose(shipped[k], gen[k], rtol=0, atol=1e-9 * max(np.abs(gen[k]).max(), 1.0),
+                                           err_msg=f"shipped {k} differs: regenerate the asset")
             else:
                 assert np.array_equal(gen[k], shipped[k]), f"shipped {k} differs: regenerate the asset"
     assert STANDIN_PATH.stat().st_size < 1_000_000

@@ -9,16 +9,18 @@ import pytest
 import torch
 from torch.utils.data import Dataset, DistributedSampler
 
+from smartmocap.body.motion import motion_features
 from smartmocap.cli.main import main
+from smartmocap.data.clips import oversample
 from smartmocap.data.poses import PoseFrameDataset
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
-from smartmocap.geometry.motion import motion_features
-from smartmocap.priors import MotionVAE, PoseVAE
-from smartmocap.priors import train as train_mod
+from smartmocap.priors import MotionVAE, PoseVAE, PoseVAEConfig
 from smartmocap.priors.losses import kl_weight, motion_vae_loss, pose_joints
 from smartmocap.priors.tasks import TASKS, MotionTask, PoseTask, make_task
-from smartmocap.priors.train import NonFiniteLossError, TrainConfig, learning_rate, load_config, train_prior
+from smartmocap.priors.train import train_prior
+from smartmocap.priors.train_config import PRIORS, TrainConfig, load_config
+from smartmocap.train.loop import LoopConfig, NonFiniteLossError, learning_rate
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "prior"
 
@@ -81,12 +83,12 @@ def test_motion_loss_numbers():
 
 
 def test_learning_rate_schedules():
-    c = TrainConfig(lr=1e-3, min_lr=1e-4, lr_schedule="cosine", warmup_steps=10)
+    c = LoopConfig.from_run_config(TrainConfig(lr=1e-3, min_lr=1e-4, lr_schedule="cosine", warmup_steps=10))
     assert learning_rate(c, 0, 110) == pytest.approx(1e-4)
     assert learning_rate(c, 10, 110) == pytest.approx(1e-3)
     assert learning_rate(c, 60, 110) == pytest.approx(5.5e-4)
     assert learning_rate(c, 110, 110) == pytest.approx(1e-4)
-    assert learning_rate(TrainConfig(lr=3e-5), 500, 1000) == 3e-5
+    assert learning_rate(LoopConfig(lr=3e-5), 500, 1000) == 3e-5
 
 
 def test_fifty_steps_lower_the_loss_and_write_the_run(tmp_path):
@@ -144,6 +146,13 @@ def test_nan_stops_with_epoch_step_and_batch(tmp_path):
     assert (saved["epoch"], saved["step"], saved["batch_index"]) == (0, 0, 0)
     assert not torch.isfinite(saved["batch"]["x"]).all()
     assert not (tmp_path / "run" / "last.pt").exists()  # no checkpoint of the diverged weights
+
+
+def test_resume_needs_a_checkpoint_of_the_trained_model(tmp_path):
+    PoseVAE(PoseVAEConfig(hidden=16, latent=4)).save(tmp_path / "p.pt")
+    train = TinyWindows(16, 0)
+    with pytest.raises(InputError, match="checkpoint holds a pose_vae but the config trains the motion prior"):
+        train_prior(_cfg(tmp_path, epochs=1), resume=tmp_path / "p.pt", datasets=(train, None))
 
 
 def _epoch_order(ds, seed=0, epoch=0):
@@ -243,10 +252,9 @@ def test_existing_run_needs_overwrite(tmp_path):
 
 def test_tasks_give_the_loop_everything_it_needs():
     motion, pose = make_task(TrainConfig(prior="motion", width=16, latent=8)), make_task(TrainConfig(prior="pose"))
-    assert isinstance(motion, MotionTask) and isinstance(pose, PoseTask) and set(TASKS) == {"motion", "pose"}
+    assert isinstance(motion, MotionTask) and isinstance(pose, PoseTask) and tuple(TASKS) == PRIORS == ("motion", "pose")
     assert motion.metric_names[0] == "val_mpjpe_cm" and pose.metric_names[0] == "val_rot_deg"
     assert isinstance(motion.build_model(), MotionVAE) and isinstance(pose.build_model(), PoseVAE)
-    assert train_mod.PoseFrameDataset is PoseFrameDataset  # kept importable from train.py
     m = motion.build_model().eval()
     batch = {"x": TinyWindows(4, 0).x}
     with torch.no_grad():
@@ -348,7 +356,7 @@ def test_cli_trains_on_a_clip_folder(tmp_path, config):
 
 
 def test_mirror_augmentation():
-    from smartmocap.geometry.motion import features_to_rotations
+    from smartmocap.body.motion import features_to_rotations
     from smartmocap.priors.augment import mirror_body_pose, mirror_features, mirror_permutation
 
     perm = mirror_permutation()
@@ -367,8 +375,6 @@ def test_mirror_augmentation():
 
 
 def test_oversample_repeats_matching_clips_and_validates():
-    from smartmocap.priors.train import TrainConfig, oversample
-
     paths = [Path("d1/dataset-1_walk_001.npz"), Path("d2/dataset-2_run_normal_004.npz")]
     out = oversample(paths, {"dataset-1_*": 3})
     assert out.count(paths[0]) == 3 and out.count(paths[1]) == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smartmocap.viz import raster
+from smartmocap.render import raster
 
 
 def _pixels(frag: raster.Fragments) -> set[tuple[int, int]]:

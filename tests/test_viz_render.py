@@ -12,8 +12,8 @@ import pytest
 from smartmocap.cli.main import main
 from smartmocap.errors import InputError
 from smartmocap.io.formats import get_format
-from smartmocap.viz.demo_pictures import CANVAS_RGB
 from smartmocap.viz.overlay import (
+    CANVAS_RGB,
     OverlayConfig,
     body_vertices,
     load_context,

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from smartmocap.body.model import load_body_model
+from smartmocap.body.motion import motion_features, window_features
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.canonical import apply_to_rotations, apply_transform, canonicalize_motion
-from smartmocap.geometry.motion import motion_features, window_features
 
 F64 = torch.float64
 

@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from smartmocap.body.model import load_body_model
+from smartmocap.body.motion import features_to_positions, features_to_rotations
 from smartmocap.data.amass import AmassClip, write_clip
 from smartmocap.data.windows import MotionWindowDataset, feature_stats, split_clips
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.canonical import canonicalize_motion
-from smartmocap.geometry.motion import features_to_positions, features_to_rotations
 
 
 @pytest.fixture(scope="module")

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from smartmocap.body.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+from smartmocap.errors import InputError
 
 FLOOR_Y = -1.15
 """Height of the floor (sole of the feet) in the body frame, for every shape."""
@@ -79,8 +80,6 @@ class StandinConfig:
 
     def validate(self) -> None:
         """:class:`~smartmocap.errors.InputError` naming the field when a setting is out of range."""
-        from smartmocap.errors import InputError
-
         if not 0 < self.step <= 1:
             raise InputError(None, f"step must be in (0, 1] standard deviations (got {self.step})")
 

@@ -120,7 +120,7 @@ def _render(args: argparse.Namespace, model, betas) -> None:
     import numpy as np
     import torch
 
-    from smartmocap.viz.render import draw_keypoints, render_mesh
+    from smartmocap.render.painter import draw_keypoints, render_mesh
 
     go, bp = named_pose(args.pose)
     out = model(betas, go, bp, torch.zeros(3))

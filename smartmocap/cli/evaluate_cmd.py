@@ -24,15 +24,12 @@ is found.
 truth found for it: gt.npz in the same folder, else gt.npz in the sequence folder named by the
 config.yaml (fit) beside it. One row per pair (its path under DIR) and a mean row.
 
-Definitions and conventions: docs/EVALUATION.md.
+Definitions and conventions: docs/EVALUATION.md. The tables are written by ``smartmocap.eval.tables``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -127,180 +124,6 @@ def find_pairs(root: str | Path) -> list[tuple[str, Path, Path]]:
 
 
 # ---------------------------------------------------------------------------------------------
-# Tables
-# ---------------------------------------------------------------------------------------------
-TRUTH_COLUMNS: list[tuple[str, str, int]] = [
-    ("mcpe_cm", "MCPE (cm)", 2), ("mcoe_rad", "MCOE (rad)", 3), ("mpe_cm", "MPE (cm)", 2),
-    ("moe_rad", "MOE (rad)", 3), ("ra_mpjpe_cm", "RA-MPJPE (cm)", 2), ("mpvpe_cm", "MPVPE (cm)", 2),
-    ("w_mpjpe_cm", "W-MPJPE (cm)", 2), ("pa_mpjpe_cm", "PA-MPJPE (cm)", 2), ("scale", "scale", 3),
-    ("jitter_m_s3", "jitter (m/s^3)", 1), ("foot_skate_cm_s", "foot skate (cm/s)", 2),
-]
-"""(key, header, decimals) of the metric columns, in the paper's order, then the peers'."""
-
-FIT_COLUMNS: list[tuple[str, str, int]] = [
-    ("points", "points", 0), ("median_px", "median (px)", 2), ("mean_px", "mean (px)", 2), ("p90_px", "p90 (px)", 2),
-    ("jitter_m_s3", "jitter (m/s^3)", 1), ("foot_skate_cm_s", "foot skate (cm/s)", 2),
-    ("foot_contact_fraction", "contact", 2),
-]
-"""Columns of the no-truth table."""
-
-
-def _is_stat(v: Any) -> bool:
-    return isinstance(v, dict) and "mean" in v
-
-
-def _num(v: Any, digits: int) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, int) and not isinstance(v, bool):
-        return str(v)
-    return f"{float(v):.{digits}f}"
-
-
-def _md_cell(v: Any, digits: int) -> str:
-    if _is_stat(v):
-        if v["mean"] is None:
-            return "–"
-        return f"{v['mean']:.{digits}f} ± {v['std']:.{digits}f}" if v["n"] > 1 else f"{v['mean']:.{digits}f}"
-    return "–" if v is None else _num(v, digits)
-
-
-def render_md(lead: list[tuple[str, str]], columns: list[tuple[str, str, int]], rows: list[dict]) -> str:
-    """A markdown table: ``lead`` (key, header) text columns, then metric ``columns``; ``rows``
-    map keys to text, numbers or :func:`smartmocap.eval.metrics.mean_std` records; a key the row
-    lacks is an empty cell, a None value (or a record without values) is "–"."""
-    head = [h for _, h in lead] + [h for _, h, _ in columns]
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    for r in rows:
-        cells = [str(r.get(k, "")) for k, _ in lead] + [_md_cell(r[k], d) if k in r else "" for k, _, d in columns]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def render_csv(lead: list[str], columns: list[tuple[str, str, int]], rows: list[dict]) -> str:
-    """CSV: the ``lead`` text columns, then per metric ``key`` and (for mean +- std records)
-    ``key_std``; empty where a value does not apply. Full precision."""
-    stat_keys = {k for k, _, _ in columns if any(_is_stat(r.get(k)) for r in rows)}
-    head = list(lead)
-    for k, _, _ in columns:
-        head += [k, k + "_std"] if k in stat_keys else [k]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(head)
-    for r in rows:
-        line = [r.get(k, "") for k in lead]
-        for k, _, _ in columns:
-            v = r.get(k)
-            if k in stat_keys:
-                m, s = (v["mean"], v["std"]) if _is_stat(v) else (None, None)
-                line += ["" if m is None else repr(m), "" if s is None else repr(s)]
-            else:
-                line.append("" if v is None else repr(v) if isinstance(v, float) else v)
-        w.writerow(line)
-    return buf.getvalue()
-
-
-def truth_rows(ev: dict[str, Any]) -> list[dict[str, Any]]:
-    """One row per camera (MCPE, MCOE; "–" where the camera is not evaluated) and an overall row."""
-    rows = []
-    for name, cam in ev["cameras"].items():
-        ok = cam["evaluated"]
-        rows.append({"row": name, "moving": "moving" if cam["moving"] else "static",
-                     "mcpe_cm": cam["mcpe_cm"] if ok else None, "mcoe_rad": cam["mcoe_rad"] if ok else None})
-    rows.append({"row": "overall", "moving": "", **ev["overall"]})
-    return rows
-
-
-def batch_rows(evs: list[tuple[str, dict[str, Any]]]) -> list[dict[str, Any]]:
-    """One row per pair (its overall metrics) and a ``mean`` row: the mean over pairs of each
-    metric's mean, with the std over pairs."""
-    from smartmocap.eval.metrics import mean_std
-
-    rows = [{"row": name, **ev["overall"]} for name, ev in evs]
-    mean: dict[str, Any] = {"row": "mean"}
-    for key, _, _ in TRUTH_COLUMNS:
-        vals = [r.get(key) for r in rows]
-        vals = [v["mean"] if _is_stat(v) else v for v in vals]
-        mean[key] = mean_std([v for v in vals if v is not None])
-    return rows + [mean]
-
-
-def fit_rows(ev: dict[str, Any]) -> list[dict[str, Any]]:
-    """No-truth rows: per camera residuals, then the overall row with jitter and foot skating."""
-    rows = [{"row": n, "moving": "moving" if c["moving"] else "static", **{k: c[k] for k in ("points", "median_px",
-             "mean_px", "p90_px")}} for n, c in ev["cameras"].items()]
-    rows.append({"row": "overall", "moving": "", **ev["overall"]})
-    return rows
-
-
-def keypoint_rows(ev: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per keypoint, the median residual (px) in each camera (columns named by camera)."""
-    names: list[str] = []
-    for c in ev["cameras"].values():
-        names += [k for k in c["per_keypoint_median_px"] if k not in names]
-    return [{"keypoint": k, **{n: c["per_keypoint_median_px"].get(k) for n, c in ev["cameras"].items()}}
-            for k in names]
-
-
-def _frames_line(ev: dict[str, Any]) -> str:
-    f = ev["frames"]
-    first = "" if f["first_frame_id"] is None else f", from frame id {f['first_frame_id']}"
-    return (f"frames: {f['evaluated']} of {f['total']} evaluated (first {f['skipped']} skipped{first}); "
-            f"fps {ev['fps']:g}; body model: {ev['body_model']}")
-
-
-def render_truth(ev: dict[str, Any], fmt: str) -> str:
-    """One evaluation against the truth as md, csv or json text."""
-    if fmt == "json":
-        return json.dumps(ev, indent=2) + "\n"
-    rows = truth_rows(ev)
-    if fmt == "csv":
-        return render_csv(["row", "moving"], TRUTH_COLUMNS, rows)
-    o = ev["overall"]
-    head = [f"result: {ev.get('result', '')}  ", f"truth: {ev.get('truth', '')}  ", _frames_line(ev)
-            + ("; MCPE/MCOE over static cameras only" if ev.get("static_cameras_only") else ""), ""]
-    foot = (f"\nThe truth's own jitter: {_md_cell(o['jitter_true_m_s3'], 1)} m/s^3, foot skate: "
-            f"{_md_cell(o['foot_skate_true_cm_s'], 2)} cm/s.\n")
-    return "\n".join(head) + "\n" + render_md([("row", "camera"), ("moving", "type")], TRUTH_COLUMNS, rows) + foot
-
-
-def render_batch(evs: list[tuple[str, dict[str, Any]]], fmt: str) -> str:
-    """Many evaluations as one table (md, csv) or a JSON document ``{"pairs": [...], "mean": {...}}``."""
-    rows = batch_rows(evs)
-    if fmt == "json":
-        return json.dumps({"pairs": [{"name": n, **ev} for n, ev in evs], "mean": rows[-1]}, indent=2) + "\n"
-    if fmt == "csv":
-        return render_csv(["row"], TRUTH_COLUMNS, rows)
-    skips = sorted({ev["frames"]["skipped"] for _, ev in evs})
-    head = f"{len(evs)} result/truth pairs; first {', '.join(map(str, skips))} frames skipped; " \
-           f"mean ± std over frames per pair, over pairs in the mean row\n\n"
-    return head + render_md([("row", "result")], TRUTH_COLUMNS, rows)
-
-
-def render_fit(ev: dict[str, Any], fmt: str) -> str:
-    """A no-truth evaluation: md (two tables), csv (one long table: keypoint ``all`` rows are the
-    per-camera summaries, the others each keypoint's median) or json."""
-    if fmt == "json":
-        return json.dumps(ev, indent=2) + "\n"
-    rows = fit_rows(ev)
-    if fmt == "csv":
-        long = []
-        for r in rows:
-            long.append({**r, "camera": r["row"], "keypoint": "all"})
-            if r["row"] in ev["cameras"]:
-                long += [{"camera": r["row"], "keypoint": k, "moving": r["moving"], "median_px": v}
-                         for k, v in ev["cameras"][r["row"]]["per_keypoint_median_px"].items()]
-        return render_csv(["camera", "keypoint", "moving"], FIT_COLUMNS, long)
-    cams = list(ev["cameras"])
-    head = [f"result: {ev.get('result', '')}  ", f"observations: {ev.get('observations', '')}  ", _frames_line(ev),
-            "", "Reprojection residuals of the detected keypoints over every frame; jitter and foot skating "
-            "of the fit over the evaluated frames.", ""]
-    kp = render_md([("keypoint", "keypoint")], [(n, f"{n} (px)", 2) for n in cams], keypoint_rows(ev))
-    return ("\n".join(head) + "\n" + render_md([("row", "camera"), ("moving", "type")], FIT_COLUMNS, rows)
-            + "\nMedian residual per keypoint:\n\n" + kp)
-
-
-# ---------------------------------------------------------------------------------------------
 # Running
 # ---------------------------------------------------------------------------------------------
 def _subset_sequence(seq, est: dict[str, Any], result_path: Path):
@@ -370,6 +193,7 @@ def run(args: argparse.Namespace) -> int:
     from smartmocap import config
     from smartmocap.errors import InputError
     from smartmocap.eval import metrics as M
+    from smartmocap.eval.tables import render_batch, render_fit, render_truth
     from smartmocap.io.result_files import result_file, result_settings, truth_file
     from smartmocap.io.results import load_result
 

@@ -106,8 +106,9 @@ def _flag_sets(args: argparse.Namespace) -> list[str]:
 
 
 def run_batch(args: argparse.Namespace) -> int:
-    """Every sequence of a manifest (``smartmocap.fitting.batch``); status 1 when any failed."""
-    from smartmocap.fitting.batch import format_report, run_manifest
+    """Every sequence of a manifest (``smartmocap.batch``): the flags as a :func:`run_manifest` call;
+    status 1 when any failed."""
+    from smartmocap.batch import format_report, run_manifest
 
     if args.sequence_arg is not None:
         raise InputError(None, f"give either a sequence folder SEQ ({args.sequence_arg}) or --batch MANIFEST, not both")

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from smartmocap.io.sequence import load_sequence
     from smartmocap.regressor.estimates import save_regress
     from smartmocap.regressor.infer import regress_sequence
-    from smartmocap.regressor.train import load_regressor
+    from smartmocap.regressor.model import load_regressor
 
     cfg: RegressConfig = config.resolve(args, implied={"sequence": args.sequence_arg})
     out = Path(cfg.out)

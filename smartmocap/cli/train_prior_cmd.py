@@ -24,7 +24,7 @@ HELP = "train the motion prior or the pose prior on a folder of processed clips"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from smartmocap.priors.train import TrainConfig
+    from smartmocap.priors.train_config import TrainConfig
 
     add_training_arguments(p, TrainConfig, "YAML config (configs/prior/cpu.yaml, paper.yaml, pose.yaml)", "items")
 
@@ -53,7 +53,7 @@ def resolve_config(args: argparse.Namespace, kind: str | None = None, what: str 
     ``kind``: the checkpoint kind ``--resume`` must hold (None: any prior)."""
     from smartmocap import config
     from smartmocap.errors import InputError
-    from smartmocap.priors.checkpoint import load_checkpoint
+    from smartmocap.train.checkpoint import load_checkpoint
 
     base, implied = None, {}
     if args.resume is not None:
@@ -82,7 +82,7 @@ def run_training(cfg, args: argparse.Namespace, train) -> int:
     import os
     import sys
 
-    from smartmocap.priors.train import NonFiniteLossError
+    from smartmocap.train.loop import NonFiniteLossError
 
     try:
         run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)

@@ -43,6 +43,7 @@ import torch
 import yaml
 
 from smartmocap import config
+from smartmocap.body.model import load_body_model
 from smartmocap.data.amass import write_clip
 from smartmocap.data.bvh import Bvh, read_bvh
 from smartmocap.data.retarget import CHAINS, JointMapping, RetargetConfig, load_mapping, mapping_to_dict, retarget
@@ -268,8 +269,6 @@ def import_bvh(input: str | Path, out: str | Path, mapping: str | Path | JointMa
     (:class:`OutputsExist`), ``resume`` with other settings than the earlier import's
     (:class:`SettingsDiffer`), a bad single file, or a folder without one usable clip.
     """
-    from smartmocap.body.model import load_body_model
-
     cfg = BvhImportConfig() if cfg is None else cfg
     out_spec, out = str(out), Path(out)
     bar = None

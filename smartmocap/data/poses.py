@@ -13,6 +13,8 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from smartmocap.data.amass import read_amass
+
 
 class PoseFrameDataset(Dataset):
     """Individual frames' body poses. Items ``{"body_pose": (21, 3) float32, "clip": int}``."""
@@ -31,8 +33,6 @@ class PoseFrameDataset(Dataset):
     def from_clips(cls, paths: Sequence[str | Path], stride: int = 1) -> PoseFrameDataset:
         """Body poses (``poses[:, 3:66]``) of AMASS-layout ``.npz`` clips
         (:func:`smartmocap.data.amass.read_amass`)."""
-        from smartmocap.data.amass import read_amass
-
         cache: dict[Path, np.ndarray] = {}  # a clip listed again (oversampling) is read once
         for p in map(Path, paths):
             if p not in cache:

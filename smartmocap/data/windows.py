@@ -4,7 +4,7 @@ Each clip (AMASS layout, :func:`smartmocap.data.amass.read_amass`) is posed once
 shape (betas = 0, as the paper computes its joint positions) to world joints and global joint
 orientations; an item is a random window, canonicalized at its first frame
 (:func:`smartmocap.geometry.canonical.canonicalize_motion`: root ground projection at the origin,
-forward on +Y), as the motion features ``x (T, 22, 9)`` (:func:`smartmocap.geometry.motion.motion_features`)
+forward on +Y), as the motion features ``x (T, 22, 9)`` (:func:`smartmocap.body.motion.motion_features`)
 plus the window's body pose for the pose prior.
 
 Speed augmentation (``speed_range=(lo, hi)``): each item plays its clip at a random speed
@@ -32,12 +32,12 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from smartmocap.body.motion import flatten_features, motion_features
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
 from smartmocap.data.amass import TOE_JOINTS, clip_tensors, estimate_floor, read_amass, sole_offset
-from smartmocap.geometry import rotations as rot
 from smartmocap.errors import InputError
+from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.canonical import canonicalize_motion
-from smartmocap.geometry.motion import flatten_features, motion_features
 
 
 def mean_shape_floor(joints_w: Tensor, fps: float, sole: float) -> float:

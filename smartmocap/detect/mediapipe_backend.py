@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from smartmocap.detect import mediapipe_worker
 from smartmocap.detect.base import check_people
 from smartmocap.errors import InputError
 
@@ -57,11 +58,9 @@ class MediaPipePose:
 
     def __init__(self, model_complexity: int = 1, min_detection_confidence: float = 0.5,
                  min_tracking_confidence: float = 0.5):
-        from smartmocap.detect import mediapipe_worker as w
-
-        self._w = w
+        self._w = mediapipe_worker
         self._settings = (model_complexity, min_detection_confidence, min_tracking_confidence)
-        self._pose = w.make_pose(*self._settings)
+        self._pose = mediapipe_worker.make_pose(*self._settings)
         import mediapipe as mp
 
         self.name = f"mediapipe {getattr(mp, '__version__', '?')} BlazePose (in process, model_complexity {model_complexity})"

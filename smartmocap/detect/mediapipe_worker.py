@@ -17,6 +17,7 @@ in-process backend.
 
 from __future__ import annotations
 
+import argparse
 import json
 import struct
 import sys
@@ -79,8 +80,6 @@ def _read_exact(stream, n: int) -> bytes | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     import mediapipe as mp
 
     ap = argparse.ArgumentParser(description="MediaPipe BlazePose worker (frames on stdin, JSON lines on stdout)")

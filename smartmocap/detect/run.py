@@ -21,11 +21,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
+from smartmocap import config
+from smartmocap.detect.mediapipe_backend import make_mediapipe
+from smartmocap.detect.sources import find_sources
 from smartmocap.errors import InputError
 from smartmocap.io.calib_import import CalibCamera, read_calibration
 from smartmocap.io.cameras_yaml import CameraSpec, SequenceConfig, validate_camera
 from smartmocap.io.formats import get_format
+from smartmocap.io.sequence import write_sequence
 from smartmocap.io.tracking import TrackingConfig, track_indices
 
 DEFAULT_FOV_DEG = 65.0
@@ -173,8 +178,6 @@ def select_subject(people: list[list[np.ndarray]], K: int, cfg: TrackingConfig) 
 
 def make_detector(cfg: DetectConfig):
     if cfg.detector == "mediapipe":
-        from smartmocap.detect.mediapipe_backend import make_mediapipe
-
         return make_mediapipe(cfg.detector_python, model_complexity=cfg.model_complexity)
     raise InputError(None, f"unknown detector {cfg.detector!r} (known: mediapipe)")
 
@@ -184,10 +187,6 @@ def detect_sequence(cfg: DetectConfig, detector=None, progress: bool = True) -> 
 
     ``detector``: a :class:`~smartmocap.detect.base.Detector` (default: :func:`make_detector`).
     Every input problem is raised as an InputError before any detection runs."""
-    from smartmocap import config as config_mod
-    from smartmocap.detect.sources import find_sources
-    from smartmocap.io.sequence import write_sequence
-
     if cfg.input is None or cfg.out is None:
         raise InputError(None, "detect needs an INPUT folder and --out")
     if cfg.every < 1:
@@ -251,8 +250,6 @@ def detect_sequence(cfg: DetectConfig, detector=None, progress: bool = True) -> 
             total = max(0, -(-(end - start) // cfg.every)) if end else None
             bar = None
             if progress:
-                from tqdm import tqdm
-
                 bar = tqdm(total=total, desc=f"detect {s.name}", unit="frame", dynamic_ncols=True)
             people: list[list[np.ndarray]] = []
             t0 = time.perf_counter()
@@ -291,7 +288,7 @@ def detect_sequence(cfg: DetectConfig, detector=None, progress: bool = True) -> 
         head = "".join(f"# {n}: intrinsics GUESSED from a {cfg.fov:g} deg horizontal field of view "
                        "(smartmocap detect without a calibration for it)\n" for n in guessed)
         yaml_path.write_text(head + yaml_path.read_text(encoding="utf-8"), encoding="utf-8")
-    config_mod.dump(cfg, out / "detect_config.yaml")
+    config.dump(cfg, out / "detect_config.yaml")
     report = {
         "detector": getattr(det, "name", type(det).__name__),
         "keypoint_format": fmt.name,

@@ -1,2 +1,3 @@
-"""Evaluation: alignment (``align``), world-aligned errors (``world``) and the paper's metrics
-plus the peers' (``metrics``; ``smartmocap evaluate``, docs/EVALUATION.md)."""
+"""Evaluation: world-aligned errors (``world``) and the paper's metrics plus the peers'
+(``metrics``; ``smartmocap evaluate``, docs/EVALUATION.md). The alignments themselves are
+geometry (``smartmocap.geometry.align``)."""

@@ -80,7 +80,14 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from smartmocap.data.amass import CONTACT_INDEX, sole_offset
+from smartmocap.data.amass import foot_contacts as _contacts
 from smartmocap.errors import InputError
+from smartmocap.eval.world import world_alignment
+from smartmocap.geometry.align import procrustes_align
+from smartmocap.geometry.cameras import project
+from smartmocap.geometry.canonical import canonical_transform
+from smartmocap.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
 SKIP_FRAMES = 10
 """Frames skipped at the start of every evaluation (the paper's 10)."""
@@ -121,8 +128,6 @@ def camera_centers(R_w2c: np.ndarray, t_w2c: np.ndarray) -> np.ndarray:
 
 def root_rotations(global_orient: np.ndarray) -> np.ndarray:
     """Root orientation matrices (body -> world). ``(T, 3)`` axis-angle -> ``(T, 3, 3)``."""
-    from smartmocap.geometry.rotations import axis_angle_to_matrix
-
     return axis_angle_to_matrix(_t(global_orient)).numpy()
 
 
@@ -146,8 +151,6 @@ class Canonical(NamedTuple):
 def canonical_frame(R_root_w: np.ndarray, root_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ground frame of one frame: ``R_root_w (3, 3)``, pelvis ``root_w (3,)`` -> ``R (3, 3)``,
     ``t (3,)`` with ``x_can = R x_w + t`` (``geometry/canonical.py`` ``canonical_transform``)."""
-    from smartmocap.geometry.canonical import canonical_transform
-
     R, t = canonical_transform(_t(R_root_w), _t(root_w))
     return R.numpy(), t.numpy()
 
@@ -175,8 +178,6 @@ def canonicalize(joints_w: np.ndarray, R_root_w: np.ndarray, R_w2c: np.ndarray, 
 def geodesic_rad(R_est: np.ndarray, R_true: np.ndarray) -> np.ndarray:
     """Geodesic angle ``arccos((tr(R_est R_true^T) - 1) / 2)`` in ``[0, pi]``.
     ``(..., 3, 3), (..., 3, 3) -> (...,)`` (computed stably through the quaternion)."""
-    from smartmocap.geometry.rotations import geodesic_angle
-
     return geodesic_angle(_t(R_true), _t(R_est)).numpy()
 
 
@@ -207,8 +208,6 @@ def moe_rad(R_root_est: np.ndarray, R_root_true: np.ndarray) -> np.ndarray:
 
 
 def _pose_matrices(body_pose: np.ndarray) -> torch.Tensor:
-    from smartmocap.geometry.rotations import axis_angle_to_matrix
-
     bp = _t(body_pose)
     return axis_angle_to_matrix(bp.reshape(bp.shape[:-1] + (NUM_JOINTS - 1, 3)))
 
@@ -252,8 +251,6 @@ def mpvpe_cm(body_model, betas_est: np.ndarray, betas_true: np.ndarray) -> np.nd
 def w_mpjpe_cm(joints_est: np.ndarray, joints_true: np.ndarray) -> tuple[np.ndarray, float]:
     """World-aligned MPJPE: ``joints (T, J, 3)`` -> per-frame mean joint error ``(T,)`` cm after one
     similarity transform over all frames, and that transform's scale."""
-    from smartmocap.eval.world import world_alignment
-
     s, R, t = world_alignment(np.asarray(joints_est, np.float64), np.asarray(joints_true, np.float64))
     aligned = s * np.asarray(joints_est, np.float64) @ R.T + t
     return position_error_cm(aligned, joints_true).mean(-1), float(s)
@@ -261,8 +258,6 @@ def w_mpjpe_cm(joints_est: np.ndarray, joints_true: np.ndarray) -> tuple[np.ndar
 
 def pa_mpjpe_cm(joints_est: np.ndarray, joints_true: np.ndarray) -> np.ndarray:
     """Procrustes-aligned MPJPE: ``joints (T, J, 3)`` -> ``(T,)`` cm, a similarity per frame."""
-    from smartmocap.eval.align import procrustes_align
-
     aligned = procrustes_align(_t(joints_est), _t(joints_true)).numpy()
     return position_error_cm(aligned, joints_true).mean(-1)
 
@@ -280,8 +275,6 @@ def jitter_m_s3(joints_w: np.ndarray, fps: float) -> np.ndarray:
 def toe_rest_height(body_model, betas: np.ndarray) -> float:
     """Height (m) of the toe joints above the sole in the rest pose of ``betas (B,)``: the z of a
     toe joint standing on the ground (``data/amass.py`` ``sole_offset``)."""
-    from smartmocap.data.amass import sole_offset
-
     return sole_offset(body_model, torch.as_tensor(np.asarray(betas, np.float64)))
 
 
@@ -289,8 +282,6 @@ def foot_contacts(joints_w: np.ndarray, fps: float, toe_height: float, rule=None
     """Contact labels of the four foot joints: ``joints_w (T, >=22, 3)`` (ground z = 0), the toe
     rest height (m) -> ``(T, 4)`` bool over left ankle, left toe, right ankle, right toe (HuMoR's
     rule, ``data/amass.py`` ``foot_contacts``; ``rule`` a ``FloorConfig``, default thresholds)."""
-    from smartmocap.data.amass import foot_contacts as _contacts
-
     return _contacts(np.asarray(joints_w, np.float64), float(fps), float(toe_height), rule)
 
 
@@ -301,8 +292,6 @@ def foot_skating_cm_s(joints_w: np.ndarray, fps: float, contacts: np.ndarray) ->
     Speeds are forward differences of the x, y coordinates times ``fps``, the last one repeated
     (as the contact rule takes them); fewer than two frames give no samples.
     """
-    from smartmocap.data.amass import CONTACT_INDEX
-
     x = np.asarray(joints_w, np.float64)[:, list(CONTACT_INDEX), :2]
     if x.shape[0] < 2:
         return np.zeros(0)
@@ -457,8 +446,6 @@ def reprojection(est: Mapping[str, Any], dist: np.ndarray | None = None) -> np.n
     """The result's keypoints projected into its cameras: ``keypoints3d (T, K, 3)``, ``R_w2c``,
     ``t_w2c``, ``K``, ``dist (C, 5) | None`` -> ``kp2d_pred (C, T, K, 2)`` pixels, NaN where the
     body has no counterpart or the point is not in front of the camera."""
-    from smartmocap.geometry.cameras import project
-
     kp = _t(est["keypoints3d"])
     finite = torch.isfinite(kp).all(-1)
     d = None if dist is None else _t(dist)[:, None]
@@ -484,6 +471,20 @@ def residual_summary(kp2d_pred: np.ndarray, kp2d_obs: np.ndarray) -> list[dict[s
     return [one(r[c][ok[c]]) for c in range(r.shape[0])] + [one(r[ok])]
 
 
+def keypoint_residuals(result: Mapping[str, Any], names) -> dict[str, dict[str, float]]:
+    """Per camera and keypoint the median reprojection residual (pixels) of the detected points,
+    so that keypoints a detector places away from the body model's (hips, neck) show up.
+    ``result``: ``kp2d_pred (C, T, K, 2)``, ``kp2d_obs (C, T, K, 3)``, ``camera_names (C,)``;
+    ``names (K,)`` -> ``{camera: {keypoint: px}}`` (keypoints never detected left out)."""
+    pred, obs = np.asarray(result["kp2d_pred"]), np.asarray(result["kp2d_obs"])
+    r = np.linalg.norm(pred - obs[..., :2], axis=-1)  # (C, T, K)
+    ok = (obs[..., 2] > 0) & np.isfinite(r)
+    out: dict[str, dict[str, float]] = {}
+    for c, cam in enumerate(result["camera_names"]):
+        out[str(cam)] = {n: round(float(np.median(r[c, ok[c, :, k], k])), 2) for k, n in enumerate(names) if ok[c, :, k].any()}
+    return out
+
+
 def evaluate_fit(est: Mapping[str, Any], kp2d_obs: np.ndarray, keypoint_names: Sequence[str], body_model,
                  skip: int = SKIP_FRAMES, kp2d_pred: np.ndarray | None = None, dist: np.ndarray | None = None,
                  contact_rule=None) -> dict[str, Any]:
@@ -498,8 +499,6 @@ def evaluate_fit(est: Mapping[str, Any], kp2d_obs: np.ndarray, keypoint_names: S
     ``fit`` writes to summary.json), and ``overall``: the residuals over all cameras plus
     jitter_m_s3, foot_skate_cm_s, foot_contact_fraction of the fit from frame ``skip`` on.
     """
-    from smartmocap.fitting.fit import keypoint_residuals
-
     pred = reprojection(est, dist) if kp2d_pred is None else np.asarray(kp2d_pred, np.float64)
     obs = np.asarray(kp2d_obs, np.float64)
     if pred.shape[:3] != obs.shape[:3] or obs.shape[-1] != 3 or pred.shape[2] != len(keypoint_names):

@@ -14,7 +14,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from smartmocap.export.common import FORMAT_NAMES, ExportConfig, ExportSource, load_source, refuse_existing
+from smartmocap import __version__, config
+from smartmocap.errors import InputError
+from smartmocap.export import amass, bvh, cameras_json, glb, mesh
+from smartmocap.export.common import (
+    FORMAT_NAMES,
+    ExportConfig,
+    ExportSource,
+    camera_info,
+    check_body_model,
+    load_source,
+    refuse_existing,
+)
 
 __all__ = ["DEFAULT_NAMES", "FORMAT_NAMES", "ExportConfig", "ExportSummary", "config_path", "default_out", "export"]
 
@@ -52,17 +63,12 @@ def config_path(out: Path, fmt: str) -> Path:
 
 
 def _module(fmt: str):
-    from smartmocap.export import amass, bvh, cameras_json, glb, mesh
-
     return {"bvh": bvh, "amass": amass, "obj": mesh, "ply": mesh, "glb": glb, "cameras-json": cameras_json}[fmt]
 
 
 def export(cfg: ExportConfig, log: Callable[[str], None] | None = None) -> ExportSummary:
     """Export ``cfg.result`` as ``cfg.to`` (module docstring). Raises :class:`InputError` naming the
     file at fault before anything is written. ``log`` receives warnings and notes."""
-    from smartmocap import __version__, config
-    from smartmocap.export import mesh
-
     cfg.validate()
     src = load_source(cfg)
     out = Path(cfg.out) if cfg.out else default_out(src.path, cfg.to)
@@ -73,17 +79,11 @@ def export(cfg: ExportConfig, log: Callable[[str], None] | None = None) -> Expor
         refuse_existing([cfg_file], cfg.overwrite)
     else:
         if out.is_dir():
-            from smartmocap.errors import InputError
-
             raise InputError(out, f"is a folder; --to {cfg.to} writes a file (give --out a file name)")
         refuse_existing([*mod.outputs(out), cfg_file], cfg.overwrite)
     if cfg.to != "cameras-json":
-        from smartmocap.export.common import check_body_model
-
         check_body_model(src, log)  # InputError naming a bad model file; warns on a mismatch
     if cfg.to in ("cameras-json", "glb"):
-        from smartmocap.export.common import camera_info
-
         camera_info(src)  # a bad cameras.yaml fails here, before writing
     files = mod.write(src, out, cfg, log)
     config.dump(cfg, cfg_file, extra={"_command": "export", "_result": str(src.path), "_body_model": src.body_model_spec,

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from smartmocap.data.amass import foot_contacts, sole_offset
 from smartmocap.export.common import ExportConfig, ExportSource, write_atomic
 
 AMASS_NUM_BETAS = {"smplh": 16, "smpl": 10}
@@ -40,8 +41,6 @@ POSE_WIDTH = {"smplh": 156, "smpl": 72}
 
 def amass_arrays(src: ExportSource, layout: str = "smplh") -> dict[str, np.ndarray]:
     """The ``.npz`` arrays of the exported frames (module docstring)."""
-    from smartmocap.data.amass import foot_contacts, sole_offset
-
     n = src.num_frames
     go, bp, tr = src.take("global_orient"), src.take("body_pose"), src.take("transl")
     poses = np.zeros((n, POSE_WIDTH[layout]))

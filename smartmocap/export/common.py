@@ -18,9 +18,14 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
+from smartmocap.body.model import load_body_model
 from smartmocap.errors import InputError
+from smartmocap.geometry import rotations as rot
+from smartmocap.io.cameras_yaml import read_cameras_yaml
 from smartmocap.io.result_files import result_file, result_settings
+from smartmocap.io.results import load_result
 
 FORMAT_NAMES = ("bvh", "amass", "obj", "ply", "glb", "cameras-json")
 
@@ -156,8 +161,6 @@ class ExportSource:
     def body_model(self) -> Any:
         """The body model (float64), loaded once."""
         if self._body_model is None:
-            from smartmocap.body.model import load_body_model
-
             self._body_model = load_body_model(self.body_model_spec, dtype=torch.float64)
         return self._body_model
 
@@ -179,8 +182,6 @@ class ExportSource:
 
     def pose_tensors(self, rows: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(global_orient (N,3,3), body_pose (N,21,3,3), transl (N,3))`` float64 of exported frames."""
-        from smartmocap.geometry import rotations as rot
-
         r = self.rows if rows is None else rows
         go = rot.axis_angle_to_matrix(torch.as_tensor(self.result["global_orient"][r], dtype=torch.float64))
         bp = rot.axis_angle_to_matrix(torch.as_tensor(self.result["body_pose"][r], dtype=torch.float64).reshape(-1, 21, 3))
@@ -194,8 +195,6 @@ class ExportSource:
         betas = torch.as_tensor(self.betas)
         bar = None
         if desc is not None:
-            from tqdm import tqdm
-
             bar = tqdm(total=self.num_frames, desc=desc, unit="frame", disable=None)
         try:
             for s in range(0, self.num_frames, chunk):
@@ -221,8 +220,6 @@ class ExportSource:
 
 def load_source(cfg: ExportConfig) -> ExportSource:
     """Find and read the result, select its frames, pick the body model and sequence (before any work)."""
-    from smartmocap.io.results import load_result
-
     path = result_file(cfg.result, scene_truth=True)
     result = load_result(path)
     rows = parse_frames(cfg.frames, result["frame_ids"], path)[:: cfg.every]
@@ -283,8 +280,6 @@ def camera_info(src: ExportSource) -> tuple[list[tuple[int, int] | None], list[n
     sizes: list[tuple[int, int] | None] = [None] * len(names)
     dists: list[np.ndarray | None] = [None] * len(names)
     if src.sequence is not None and (src.sequence / "cameras.yaml").is_file():
-        from smartmocap.io.cameras_yaml import read_cameras_yaml
-
         seq = read_cameras_yaml(src.sequence / "cameras.yaml")
         for c, n in enumerate(names):
             if n in seq.cameras:

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from smartmocap import __version__
 from smartmocap.body.skeleton import BODY_PARENTS, JOINT_NAMES, NUM_BODY_JOINTS
 from smartmocap.export.common import Z_UP_TO_Y_UP, ExportConfig, ExportSource, camera_info, write_atomic
 from smartmocap.geometry import rotations as rot
@@ -142,8 +143,6 @@ def frustum_mesh(K: np.ndarray, size: tuple[int, int], depth: float) -> tuple[np
 def build_glb(src: ExportSource, cfg: ExportConfig) -> bytes:
     """The ``.glb`` bytes of the exported frames (module docstring)."""
     import trimesh
-
-    from smartmocap import __version__
 
     g = GltfBuilder(f"smartmocap {__version__} export")
     bm = src.body_model()

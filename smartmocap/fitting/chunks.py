@@ -55,7 +55,6 @@ __all__ = [
     "project_to_so3",
     "split",
     "stitch",
-    "stitch_group",
     "transform_extrinsics",
     "transform_motion",
 ]
@@ -99,9 +98,10 @@ def group_starts(num_chunks: int, stitch_len: int) -> list[list[int]]:
     """Chunk indices grouped ``stitch_len`` consecutive chunks at a time (the last group may be
     shorter); ``stitch_len = -1`` puts all chunks in one group.
 
-    ``group_starts(5, 2) == [[0, 1], [2, 3], [4]]``. Each group is stitched by :func:`stitch_group`
-    into one sequence; consecutive groups overlap by the overlap of their boundary chunks, so the
-    stitched groups can be chained again at the next level. Raises ValueError unless
+    ``group_starts(5, 2) == [[0, 1], [2, 3], [4]]``. Each group is stitched by :func:`stitch`
+    into one sequence (the fitter's ``fitting/stitch.py`` ``merge_group``, cameras included);
+    consecutive groups overlap by the overlap of their boundary chunks, so the stitched groups
+    can be chained again at the next level. Raises ValueError unless
     ``num_chunks >= 1`` and ``stitch_len`` is ``-1`` or ``>= 1``.
     """
     num_chunks, stitch_len = int(num_chunks), int(stitch_len)
@@ -543,20 +543,3 @@ def stitch(motion: ChunkMotion | Sequence[ChunkMotion], starts: Sequence[int] | 
         betas=torch.cat([m.betas for m in moved]).mean(0, keepdim=True),
     )
     return merged, R, t
-
-
-def stitch_group(motion: ChunkMotion, starts: Sequence[int] | Tensor, group: Sequence[int], pelvis_rest: Tensor,
-                 *, blend: Blend = "linear", joint_weights: Tensor | None = None) -> tuple[ChunkMotion, int, Tensor, Tensor]:
-    """Stitch the chunks ``group`` (indices into ``motion``'s N chunks, from :func:`group_starts`).
-
-    ``starts (N,)`` and ``pelvis_rest (N, 3)`` cover all of ``motion``'s chunks. Returns
-    ``(merged, first_frame, R (G, 3, 3), t (G, 3))``: :func:`stitch` of the group, in the world of
-    the group's first chunk, covering frames ``first_frame .. first_frame + merged.length``.
-    """
-    starts_l = _as_starts(starts)
-    group = [int(g) for g in group]
-    sub = motion.select(group)
-    idx = torch.as_tensor(group, dtype=torch.long, device=pelvis_rest.device)
-    merged, R, t = stitch(sub, [starts_l[g] for g in group], None, pelvis_rest[idx], blend=blend,
-                          joint_weights=joint_weights)
-    return merged, starts_l[group[0]], R, t

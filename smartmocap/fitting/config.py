@@ -16,8 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from smartmocap import config
 from smartmocap.errors import InputError
-from smartmocap.fitting.energies import EnergyWeights
+from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
+from smartmocap.priors.energy import ENERGY_KINDS
 
 GROUPS = ("cameras", "focal", "root", "pose", "betas")
 
@@ -63,6 +65,51 @@ class StageConfig:
 
 
 @dataclass
+class MvgConfig:
+    """Multi-view geometry of stage 1 (``fitting/mvg.py`` ``relative_cameras``): the static
+    cameras' relative poses, the moving cameras' per-frame poses and the 3D keypoints from the 2D
+    keypoints."""
+
+    min_conf: float = 0.3
+    """Detections with at least this confidence (and finite) are point correspondences."""
+    scale: Literal["body", "baseline"] | None = None
+    """Global scale of the reconstruction: ``body``, the median triangulated limb lengths equal
+    nominal adult ones (roughly metric); ``baseline``, the initial pair's cameras are 1 apart (also
+    the fallback when no limb can be measured). None: ``body`` when the keypoint format is known
+    (the fitter's case), else ``baseline``."""
+    ransac_px: float = 4.0
+    """Inlier threshold (pixels) of the essential-matrix and PnP RANSAC."""
+    gate_px: float = 15.0
+    """Largest reprojection residual (pixels) of a view kept in a triangulation; a moving camera's
+    frame counts as measured with ``min_frame_points`` residuals under it."""
+    f_scale_px: float = 2.0
+    """Soft-L1 scale (pixels) of the bundle adjustment and the moving-camera refinement (twice it:
+    the Huber scale of the triangulation)."""
+    min_pair_points: int = 30
+    """Shared confident detections, and triangulated inliers, an initial camera pair needs."""
+    min_frame_points: int = 6
+    """Points a moving camera's frame needs to be measured by PnP (a static camera: 12 or this,
+    whichever is more)."""
+    ba_max_points: int = 1500
+    """Most points in the bundle adjustment (drawn at random beyond it), so its cost is bounded."""
+    ba_max_nfev: int = 60
+    """Most residual evaluations of the bundle adjustment."""
+    smooth_rot: float = 0.5
+    """Weight of the second differences of a moving camera's rotation in its refinement (pixels of
+    image shift, focal x angle); 0 with ``smooth_pos`` 0: the per-frame PnP poses are kept."""
+    smooth_pos: float = 5.0
+    """Weight of the second differences of a moving camera's centre (pixels of shift of a point at
+    the median depth)."""
+    track_max_iters: int = 30
+    """Most Levenberg-Marquardt steps of a moving camera's refinement."""
+    init_pairs: int = 3
+    """How many of the best-scoring initial camera pairs are each grown into a full static
+    solution; the one that places the most cameras with the lowest median reprojection residual
+    is kept (a wrong essential matrix can score well on its own pair and still leave every other
+    camera with a poor fit)."""
+
+
+@dataclass
 class InitConfig:
     """Stage 1, initialization."""
 
@@ -94,6 +141,8 @@ class InitConfig:
     them, and the priors pull the joint optimum away from the geometric one). ``none``: free."""
     mvg_hold_stages: list[str] = field(default_factory=lambda: ["chunks", "stitched", "final"])
     """The stages (``chunks``, ``stitched``, ``final``) in which ``mvg_hold`` applies."""
+    mvg: MvgConfig = field(default_factory=MvgConfig)
+    """The multi-view geometry's own options."""
 
 
 @dataclass
@@ -124,7 +173,7 @@ class FitConfig:
     pose_prior: str | None = None
     """Pose-prior weights (None: the shipped ones)."""
     motion_energy: str = "rec_pos"
-    """Kind of the motion-prior energy (``priors/energy.py``; the paper's is ``mu2``)."""
+    """Kind of the motion-prior energy (``priors/energy.py`` ``ENERGY_KINDS``; the paper's is ``mu2``)."""
     motion_stride: int = 5
     """Stride between the motion prior's 25-frame windows in the stitched and final stages."""
     known_cameras: bool = False
@@ -142,7 +191,7 @@ class FitConfig:
     """Chunks stitched at a time in each stitching round (-1: all at once)."""
     robust: Literal["l2", "gm"] = "gm"
     """Reprojection loss: ``l2`` or Geman-McClure."""
-    sigma_px: float = 50.0
+    sigma_px: float = DEFAULT_SIGMA_PX
     """Geman-McClure scale, pixels."""
     keypoint_weights: dict[str, float] = field(default_factory=dict)
     """Per-keypoint weights of the reprojection term by name (e.g. ``{left_hip: 0.5}``; others 1)."""
@@ -159,8 +208,12 @@ class FitConfig:
     progress: bool = True
     """Show progress bars."""
 
+    validate_on_load = True  # not a field: smartmocap.config.load calls validate(file) on every FitConfig it loads
+
     def validate(self, source=None) -> None:
-        """InputError naming the first impossible value."""
+        """InputError naming the first impossible value (every check of a config value is here,
+        run as the config loads and again by ``fit``; what needs the sequence, its cameras and
+        keypoint names, is checked as it is read)."""
         def bad(msg: str) -> None:
             raise InputError(source, msg)
 
@@ -174,6 +227,8 @@ class FitConfig:
             bad(f"motion_stride must be >= 1, got {self.motion_stride}")
         if self.sigma_px <= 0:
             bad(f"sigma_px must be positive, got {self.sigma_px}")
+        if self.motion_energy not in ENERGY_KINDS:
+            bad(f"motion_energy must be one of {', '.join(ENERGY_KINDS)}, got {self.motion_energy!r}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             bad(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
         for sname in ("chunks", "stitched", "final"):
@@ -185,6 +240,8 @@ class FitConfig:
                     bad(f"{sname} phase {p.name!r}: iters must be >= 0")
                 if p.optimizer not in ("adam", "lbfgs"):
                     bad(f"{sname} phase {p.name!r}: optimizer must be adam or lbfgs, got {p.optimizer!r}")
+                if p.optimizer == "lbfgs" and not p.lr_lbfgs >= 0:
+                    bad(f"{sname} phase {p.name!r}: lr_lbfgs must be >= 0, got {p.lr_lbfgs}")
         bad_stages = [st for st in self.init.mvg_hold_stages if st not in ("chunks", "stitched", "final")]
         if bad_stages:
             bad(f"init.mvg_hold_stages: unknown stage(s) {bad_stages}; known: chunks, stitched, final")
@@ -208,9 +265,5 @@ DEFAULT_CONFIG_FILE = Path(__file__).resolve().parent / "default.yaml"
 
 
 def default_fit_config(sequence: str = "", out: str = "", **overrides) -> FitConfig:
-    """The default schedule with ``sequence``, ``out`` and any other field overridden."""
-    from smartmocap import config
-
-    cfg = config.load(FitConfig, DEFAULT_CONFIG_FILE, overrides={"sequence": sequence, "out": out, **overrides})
-    cfg.validate(DEFAULT_CONFIG_FILE)
-    return cfg
+    """The default schedule with ``sequence``, ``out`` and any other field overridden (validated)."""
+    return config.load(FitConfig, DEFAULT_CONFIG_FILE, overrides={"sequence": sequence, "out": out, **overrides})

@@ -29,7 +29,7 @@ frames and joints, sums E_2D over cameras and averages it over all frame-keypoin
 ones included), and uses an unsquared hinge for ground penetration.
 
 Body-frame windows for :func:`motion_prior` come from
-:func:`smartmocap.geometry.motion.window_features` (or ``canonicalize_motion`` +
+:func:`smartmocap.body.motion.window_features` (or ``canonicalize_motion`` +
 ``motion_features`` per window), exactly as the prior's training windows are made.
 """
 
@@ -46,9 +46,10 @@ from smartmocap.geometry.rotations import matrix_to_axis_angle
 from smartmocap.priors.energy import DEFAULT_ENERGY, motion_energy, pose_energy
 
 ROBUST_KINDS: tuple[str, ...] = ("l2", "gm")
-DEFAULT_SIGMA_PX = 100.0
+DEFAULT_SIGMA_PX = 50.0
 """Geman-McClure scale (pixels) of :func:`reprojection`: residuals well below it cost ``r^2``, a
-residual far above it costs at most ``sigma^2``."""
+residual far above it costs at most ``sigma^2``. The one default of ``FitConfig.sigma_px`` and
+``EnergyContext.sigma_px`` too (the fit always passes its config's value)."""
 DEFAULT_MIN_DEPTH = 1e-3
 """Camera depth (m) at or below which a point counts as behind the camera in :func:`reprojection`."""
 
@@ -160,7 +161,7 @@ def motion_prior(features: Tensor, model: Any, kind: str = DEFAULT_ENERGY, norma
     :func:`smartmocap.priors.energy.motion_energy`.
 
     ``features (..., W, 25, 22, 9)`` (or ``(..., W, 25, 198)``) raw canonical features of W windows,
-    each canonicalized at its own first frame (:func:`smartmocap.geometry.motion.window_features`),
+    each canonicalized at its own first frame (:func:`smartmocap.body.motion.window_features`),
     ``model`` a :class:`~smartmocap.priors.motion_vae.MotionVAE` in eval mode -> ``(...)``.
     ``kind`` and ``normalize`` as in ``motion_energy`` (default ``"rec_pos"``, the kind that ranked
     corrupted motion highest; ``"mu2"`` is the paper's ``||mu||^2``; ``normalize`` = means over the

@@ -35,7 +35,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from smartmocap.geometry.rotations import project_to_so3
+from smartmocap.body.motion import features_to_positions
+from smartmocap.data.amass import sole_offset
+from smartmocap.data.windows import mean_shape_floor
+from smartmocap.geometry.canonical import canonical_transform
+from smartmocap.geometry.rotations import matrix_to_axis_angle, project_to_so3
 from smartmocap.regressor.estimates import ViewEstimate
 from smartmocap.regressor.normalize import fill_nearest
 
@@ -63,7 +67,11 @@ class SequenceInit:
 
 def chordal_mean(R: np.ndarray, w: np.ndarray | None = None, axis: int = 0) -> np.ndarray:
     """Weighted chordal L2 mean of rotations ``R (..., M, 3, 3)`` over ``axis`` (of the leading
-    dims) -> ``(..., 3, 3)``: the weighted sum projected to SO(3) (``geometry.rotations.project_to_so3``)."""
+    dims) -> ``(..., 3, 3)``: the weighted sum projected to SO(3) (``geometry.rotations.project_to_so3``).
+
+    The same mean as :func:`smartmocap.fitting.rig.average_rotations` (torch, unweighted, masked),
+    kept apart on purpose: numpy's ``einsum`` and torch's ``sum`` add in different orders, so
+    either one in the other's place changes the fit's last digits."""
     R = np.moveaxis(np.asarray(R, dtype=np.float64), axis, -3)
     w = np.ones(R.shape[:-2]) if w is None else np.moveaxis(np.asarray(w, dtype=np.float64), axis, -1)
     M = np.einsum("...m,...mij->...ij", w, R)
@@ -257,8 +265,6 @@ def _prior_mean_speed(motion_prior, fps: float) -> float:
     """Ground speed (m/s) of the motion prior's decoded zero latent (0 without a prior)."""
     if motion_prior is None:
         return 0.0
-    from smartmocap.geometry.motion import features_to_positions
-
     with torch.no_grad():
         x = motion_prior.decode(torch.zeros(1, motion_prior.cfg.latent))
     p = features_to_positions(x.reshape(1, -1, 22, 9))[0, :, 0].double().numpy()  # (25, 3)
@@ -267,8 +273,6 @@ def _prior_mean_speed(motion_prior, fps: float) -> float:
 
 def _mean_pose_latent(views: list[ViewEstimate], conf: np.ndarray, pose_vae) -> np.ndarray:
     """``(T, Z)``: per frame the confidence-weighted mean of the views' pose-VAE means."""
-    from smartmocap.geometry.rotations import matrix_to_axis_angle
-
     C, T = conf.shape
     Z = pose_vae.cfg.latent
     num, den = np.zeros((T, Z)), np.zeros(T)
@@ -288,10 +292,6 @@ def _mean_pose_latent(views: list[ViewEstimate], conf: np.ndarray, pose_vae) -> 
 def to_ground_frame(init: SequenceInit, body_model, pose_vae, fps: float) -> SequenceInit:
     """Put the floor under the mean-shape body at z = 0 and the world in the first frame's
     ground frame (origin under the pelvis, +Y the body's forward); cameras follow."""
-    from smartmocap.data.amass import sole_offset
-    from smartmocap.data.windows import mean_shape_floor
-    from smartmocap.geometry.canonical import canonical_transform
-
     dt = body_model.v_template.dtype
     with torch.no_grad():
         bp = pose_vae.decode_matrot(torch.as_tensor(init.pose_z, dtype=torch.float32)).to(dt)

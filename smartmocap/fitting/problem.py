@@ -22,11 +22,13 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from smartmocap.body.keypoints import KeypointRegressor
+from smartmocap.body.motion import window_features
 from smartmocap.body.skeleton import FOOT_JOINTS
+from smartmocap.errors import InputError
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.rig import CameraRig
 from smartmocap.geometry.cameras import project
-from smartmocap.geometry.motion import window_features
 from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 FOOT_POINT_NAMES = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
@@ -71,7 +73,7 @@ class EnergyContext:
     foot_points: Tensor
     """(F,) indices into the keypoints of the toe/heel points (may be empty)."""
     robust: str = "gm"
-    sigma_px: float = 50.0
+    sigma_px: float = E.DEFAULT_SIGMA_PX
     motion_energy: str = "rec_pos"
     motion_stride: int = 5
     window: int = 25
@@ -90,14 +92,10 @@ class EnergyContext:
 
 def make_context(body_model, fmt, motion_prior, pose_prior, keypoint_weights: dict[str, float], **kw) -> EnergyContext:
     """An :class:`EnergyContext` for keypoint format ``fmt`` (a ``KeypointFormat``)."""
-    from smartmocap.body.keypoints import KeypointRegressor
-
     reg = KeypointRegressor(body_model, fmt)
     valid = torch.as_tensor(np.array([s != "none" for s in reg.sources]))
     unknown = [k for k in keypoint_weights if k not in fmt.names]
     if unknown:
-        from smartmocap.errors import InputError
-
         raise InputError(None, f"keypoint_weights name(s) {unknown} not in format {fmt.name} ({', '.join(fmt.names)})")
     w = torch.tensor([float(keypoint_weights.get(n, 1.0)) for n in fmt.names])
     feet = torch.tensor([i for i, n in enumerate(fmt.names) if n in FOOT_POINT_NAMES and bool(valid[i])], dtype=torch.long)

@@ -46,7 +46,9 @@ from smartmocap.geometry.rotations import matrix_to_rot6d, project_to_so3, rot6d
 
 def average_rotations(R: Tensor, valid: Tensor | None = None) -> Tensor:
     """Chordal L2 mean of rotations over the frame axis. ``R (..., T, 3, 3)``, ``valid (..., T)``
-    bool or None (all) -> ``(..., 3, 3)``: the rotation closest to the mean of the valid matrices."""
+    bool or None (all) -> ``(..., 3, 3)``: the rotation closest to the mean of the valid matrices.
+    (:func:`smartmocap.fitting.init.chordal_mean` is its weighted numpy twin; both project with
+    ``geometry.rotations.project_to_so3``.)"""
     if valid is not None:
         R = torch.where(valid[..., None, None], R, torch.zeros_like(R))
     return project_to_so3(R.sum(-3))

@@ -1,7 +1,8 @@
 """ONE generic runner for every optimization phase of every stage (config-driven).
 
 :func:`run_stage` runs a :class:`~smartmocap.fitting.config.StageConfig`'s phases in order on a
-:class:`~smartmocap.fitting.problem.FitProblem` of N batched problems. Per phase:
+:class:`~smartmocap.fitting.problem.FitProblem` of N batched problems (:func:`optimize`: on a
+fit :class:`~smartmocap.fitting.state.State`, the problem built from it and read back). Per phase:
 
 - only the phase's ``free`` variable groups get gradients (``requires_grad`` off for the rest);
   ``anchor_first_root`` zeroes the gradient of frame 0's root translation and orientation;
@@ -19,12 +20,16 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
+from tqdm import tqdm
 
-from smartmocap.fitting.config import PhaseConfig, StageConfig
+from smartmocap.fitting.config import FitConfig, PhaseConfig, StageConfig
+from smartmocap.fitting.data import FitData
 from smartmocap.fitting.problem import EnergyContext, FitProblem
+from smartmocap.fitting.state import State
 
 CHECK_EVERY = 10
 MAX_ROLLBACKS = 4
@@ -61,12 +66,10 @@ def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig)
     return total, terms
 
 
-def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, stage: str = "",
-              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False,
-              hold_static: str = "none") -> PhaseReport:
-    """Run one phase in place on ``problem`` (module docstring). ``refine_focal``: the focal
-    lengths are free wherever the cameras are. ``hold_static``: ``rotations`` or ``poses`` of
-    the static cameras stay fixed in this phase (``none``: free with the cameras)."""
+def _free_parameters(problem: FitProblem, phase: PhaseConfig, fixed_cameras: bool, refine_focal: bool,
+                     hold_static: str) -> tuple[set[str], list[torch.nn.Parameter]]:
+    """The phase's free groups and the parameters that get gradients (``requires_grad`` set on
+    every parameter: off for the rest and for the held static cameras)."""
     free = set(phase.free)
     if refine_focal and "cameras" in free:
         free.add("focal")
@@ -77,28 +80,17 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
             "poses": [problem.rig.rot6d_static, problem.rig.center_static]}[hold_static]
     for p in held:
         p.requires_grad_(False)
-    params = [p for p in params if all(p is not h for h in held)]
-    t0 = time.time()
-    with torch.no_grad():
-        e0, _ = _evaluate(problem, data, ctx, phase)
-    report = PhaseReport(stage, phase.name, 0, 0.0, e0.tolist(), e0.tolist())
-    if not params or phase.iters == 0:
-        report.seconds = time.time() - t0
-        return report
+    return free, [p for p in params if all(p is not h for h in held)]
+
+
+def _optimizer_factory(problem: FitProblem, phase: PhaseConfig, free: set[str], params: list[torch.nn.Parameter]
+                       ) -> Callable[[float], torch.optim.Optimizer]:
+    """``make(scale)``: a fresh optimizer of ``params`` with the phase's learning rates times ``scale``."""
     groups = problem.groups()
-    anchor = phase.anchor_first_root and "root" in free
-    anchored = [problem.body.transl, problem.body.root6d] if anchor else []
-
-    def mask_grads() -> None:
-        for p in anchored:
-            if p.grad is not None:
-                p.grad[:, 0] = 0.0
-
     cam_params = [p for g in ("cameras", "focal") if g in free for p in groups[g] if any(p is q for q in params)]
     body_params = [p for g in ("root", "pose", "betas") if g in free for p in groups[g]]
-    scale = 1.0
 
-    def make_optimizer():
+    def make(scale: float) -> torch.optim.Optimizer:
         if phase.optimizer == "lbfgs":
             return torch.optim.LBFGS(params, lr=phase.lr_lbfgs * scale, max_iter=phase.lbfgs_inner,
                                      line_search_fn="strong_wolfe", history_size=20)
@@ -109,34 +101,50 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
             pg.append({"params": body_params, "lr": phase.lr_body * scale})
         return torch.optim.Adam(pg)
 
-    opt = make_optimizer()
-    good = copy.deepcopy(problem.state_dict())
-    best_hist: list[float] = [float(e0.sum())]
-    pbar = None
-    if progress:
-        from tqdm import tqdm
+    return make
 
-        pbar = tqdm(total=phase.iters, desc=f"{stage} {phase.name}", unit="it", leave=False, dynamic_ncols=True)
-    it = 0
-    while it < phase.iters:
-        if phase.optimizer == "lbfgs":
-            def closure(opt=opt):
-                opt.zero_grad(set_to_none=True)
-                total, _ = _evaluate(problem, data, ctx, phase)
-                loss = total.sum()
-                loss.backward()
-                mask_grads()
-                return loss
 
-            last = opt.step(closure).detach()
-        else:
+def _mask_grads(anchored: list[torch.nn.Parameter]) -> None:
+    """Zero frame 0's gradient of the anchored parameters (``anchor_first_root``)."""
+    for p in anchored:
+        if p.grad is not None:
+            p.grad[:, 0] = 0.0
+
+
+def _step(opt: torch.optim.Optimizer, problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
+          anchored: list[torch.nn.Parameter]) -> torch.Tensor:
+    """One optimizer step; returns the summed energy it evaluated first (detached, no host sync)."""
+    if phase.optimizer == "lbfgs":
+        def closure(opt=opt):
             opt.zero_grad(set_to_none=True)
             total, _ = _evaluate(problem, data, ctx, phase)
-            last = total.sum()
-            last.backward()
-            mask_grads()
-            opt.step()
-            last = last.detach()
+            loss = total.sum()
+            loss.backward()
+            _mask_grads(anchored)
+            return loss
+
+        return opt.step(closure).detach()
+    opt.zero_grad(set_to_none=True)
+    total, _ = _evaluate(problem, data, ctx, phase)
+    last = total.sum()
+    last.backward()
+    _mask_grads(anchored)
+    opt.step()
+    return last.detach()
+
+
+def _iterate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, params: list[torch.nn.Parameter],
+             anchored: list[torch.nn.Parameter], make_optimizer: Callable[[float], torch.optim.Optimizer],
+             e0: float, report: PhaseReport, pbar) -> int:
+    """The phase's steps with the checks, rollbacks and early stop of the module docstring; returns
+    the steps taken (``report.rollbacks`` and ``report.stopped_early`` are set here)."""
+    scale = 1.0
+    opt = make_optimizer(scale)
+    good = copy.deepcopy(problem.state_dict())
+    best_hist: list[float] = [e0]
+    it = 0
+    while it < phase.iters:
+        last = _step(opt, problem, data, ctx, phase, anchored)
         it += 1
         if pbar is not None:
             pbar.update(1)
@@ -150,7 +158,7 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
                 if report.rollbacks > MAX_ROLLBACKS:
                     break
                 scale *= 0.5
-                opt = make_optimizer()
+                opt = make_optimizer(scale)
                 continue
             good = copy.deepcopy(problem.state_dict())
             best_hist.append(value)
@@ -162,6 +170,30 @@ def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig,
                 if old - value < phase.tol * max(abs(old), 1e-12):
                     report.stopped_early = True
                     break
+    return it
+
+
+def run_phase(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig, stage: str = "",
+              fixed_cameras: bool = False, progress: bool = False, refine_focal: bool = False,
+              hold_static: str = "none") -> PhaseReport:
+    """Run one phase in place on ``problem`` (module docstring). ``refine_focal``: the focal
+    lengths are free wherever the cameras are. ``hold_static``: ``rotations`` or ``poses`` of
+    the static cameras stay fixed in this phase (``none``: free with the cameras)."""
+    free, params = _free_parameters(problem, phase, fixed_cameras, refine_focal, hold_static)
+    t0 = time.time()
+    with torch.no_grad():
+        e0, _ = _evaluate(problem, data, ctx, phase)
+    report = PhaseReport(stage, phase.name, 0, 0.0, e0.tolist(), e0.tolist())
+    if not params or phase.iters == 0:
+        report.seconds = time.time() - t0
+        return report
+    anchor = phase.anchor_first_root and "root" in free
+    anchored = [problem.body.transl, problem.body.root6d] if anchor else []
+    make_optimizer = _optimizer_factory(problem, phase, free, params)
+    pbar = None
+    if progress:
+        pbar = tqdm(total=phase.iters, desc=f"{stage} {phase.name}", unit="it", leave=False, dynamic_ncols=True)
+    it = _iterate(problem, data, ctx, phase, params, anchored, make_optimizer, float(e0.sum()), report, pbar)
     if pbar is not None:
         pbar.close()
     for p in problem.parameters():
@@ -181,3 +213,16 @@ def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageCon
     """Every phase of ``stage_cfg`` in order; returns their reports."""
     return [run_phase(problem, data, ctx, ph, stage, fixed_cameras, progress, refine_focal, hold_static)
             for ph in stage_cfg.phases]
+
+
+def optimize(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str, cfg: FitConfig,
+             hold_static: str = "none") -> tuple[State, list[dict]]:
+    """Stage ``stage`` of the fit ``cfg`` on ``state`` (its problems cut from the whole-sequence
+    ``data``): the optimized state and the phases' reports (``PhaseReport.as_dict``)."""
+    L = state.transl.shape[1]
+    cdata = data.chunk(state.starts, L, state.lengths)
+    refine = cfg.refine_focal and not cfg.known_cameras
+    problem = state.problem(data.moving, data.K, refine_focal=refine)
+    reps = run_stage(problem, cdata, ctx, stage_cfg, stage, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
+                     refine_focal=refine, hold_static=hold_static)
+    return State.from_problem(problem, ctx, state.starts, state.lengths), [r.as_dict() for r in reps]

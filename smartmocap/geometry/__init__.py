@@ -1,1 +1,1 @@
-"""Geometry: rotations, cameras, ground-frame canonicalization, motion features."""
+"""Geometry: rotations, cameras, ground-frame canonicalization, Procrustes / similarity alignment."""

@@ -2,7 +2,7 @@
 
 One function, :func:`motion_energy`, which the fitter adds as ``w_m * E_m(motion)``. It is
 differentiable with respect to the features (no ``no_grad``, nothing in place), takes windows
-``(..., 25, 22, 9)`` or flattened ``(..., 25, 198)`` raw features (``smartmocap.geometry.motion``)
+``(..., 25, 22, 9)`` or flattened ``(..., 25, 198)`` raw features (``smartmocap.body.motion``)
 and returns one energy per window ``(...,)`` (or its mean / sum).
 
 Notation: ``xn (T, F)`` are the z-normalized features (``MotionVAE.normalize``; T = 25 frames,
@@ -56,6 +56,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from smartmocap.geometry.rotations import axis_angle_to_matrix
 from smartmocap.priors.losses import kl_standard_normal
 
 ENERGY_KINDS: tuple[str, ...] = ("mu2", "kl", "rec", "rec_pos", "elbo", "rec_mu2")
@@ -166,8 +167,6 @@ def pose_energy(body_pose: Tensor, model: Any, kind: str = "mu2", reduction: str
     ``pose_w_kl`` (0.005)). ``normalize``: latent sums become means over the latent dims and
     ``rec`` a mean over the ``21 * 9`` matrix entries. Differentiable w.r.t. ``body_pose``.
     """
-    from smartmocap.geometry.rotations import axis_angle_to_matrix
-
     if kind not in POSE_ENERGY_KINDS:
         raise ValueError(f"unknown pose energy kind {kind!r}; expected one of {POSE_ENERGY_KINDS}")
     q = model.encode(body_pose)

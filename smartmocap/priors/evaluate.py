@@ -39,10 +39,10 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from smartmocap.body.motion import features_to_positions, motion_features
 from smartmocap.body.skeleton import BODY_PARENTS, FOOT_JOINTS, JOINT_INDEX
 from smartmocap.geometry.canonical import canonicalize_motion
-from smartmocap.geometry.motion import features_to_positions, motion_features
-from smartmocap.geometry.rotations import matrix_to_axis_angle, random_rotation
+from smartmocap.geometry.rotations import matrix_to_axis_angle, matrix_to_rot6d, random_rotation, rot6d_to_matrix
 
 FPS = 30.0
 
@@ -380,11 +380,9 @@ def denoise_parameters(body_model, global_orient: Tensor, body_pose: Tensor, tra
     Start ``global_orient (B, T, 3, 3)``, ``body_pose (B, T, 21, 3, 3)``, ``transl (B, T, 3)``;
     data ``joints_noisy (B, T, 22, 3)``. Optimized: every joint's local rotation as 6D (root
     included) and the root translation; the prior sees the canonicalized features
-    (:func:`smartmocap.geometry.motion.smpl_motion_features`), the data term the posed joints.
+    (:func:`smartmocap.body.motion.smpl_motion_features`), the data term the posed joints.
     ``weight``: a number or one per window ``(B,)``.
     """
-    from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
-
     B, T = transl.shape[:2]
     r6 = matrix_to_rot6d(torch.cat([global_orient[..., None, :, :], body_pose], -3)).detach().clone()
     r6.requires_grad_(True)

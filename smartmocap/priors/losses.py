@@ -24,8 +24,8 @@ import torch
 from torch import Tensor
 
 from smartmocap.body.lbs import forward_kinematics
+from smartmocap.body.motion import features_to_positions, features_to_rotations
 from smartmocap.body.skeleton import BODY_PARENTS
-from smartmocap.geometry.motion import features_to_positions, features_to_rotations
 from smartmocap.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 
 

@@ -1,7 +1,7 @@
 """The SmartMocap motion prior: a convolutional VAE over 25-frame motion windows.
 
 Input ``x (B, 25, 22, 9)``: canonical motion features (per joint ``[6D global orientation,
-position]``, see ``smartmocap.geometry.motion``), flattened joint-major to ``(B, 25, 198)``,
+position]``, see ``smartmocap.body.motion``), flattened joint-major to ``(B, 25, 198)``,
 z-normalized with the dataset mean/std stored in the model (buffers ``feat_mean``,
 ``feat_std``, shape ``(198,)``) and transposed to ``(B, 198, 25)`` for ``Conv1d``.
 
@@ -20,13 +20,14 @@ The paper size is ``D = L = 1024``. ``encode`` returns ``Normal(mu, exp(0.5 * lo
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from pathlib import Path
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from smartmocap.body.skeleton import NUM_BODY_JOINTS
+from smartmocap.train.checkpoint import Checkpointable
 
 FEATURES_PER_JOINT = 9  # 6D global orientation + 3D position
 
@@ -110,14 +111,18 @@ class MotionDecoder(nn.Module):
         return self.deconv_out(h)
 
 
-class MotionVAE(nn.Module):
+class MotionVAE(Checkpointable):
     """Motion VAE with its feature normalization. Raw features in, raw features out.
 
     Public methods take any leading batch dims ``...``:
     ``encode(x (..., 25, 22, 9)) -> Normal`` over ``(..., L)``; ``mu(x) -> (..., L)``;
     ``decode(z (..., L)) -> (..., 25, 22, 9)``; ``sample(n, generator) -> (n, 25, 22, 9)``.
     ``forward`` is the training step's computation (normalized space).
+    ``MotionVAE.load(path)`` restores model, normalization stats and training config from a
+    checkpoint (training checkpoints and exported weights alike; :mod:`smartmocap.train.checkpoint`).
     """
+
+    kind: ClassVar[str] = "motion_vae"
 
     def __init__(self, cfg: MotionVAEConfig | None = None):
         super().__init__()
@@ -215,12 +220,6 @@ class MotionVAE(nn.Module):
         """Build an (untrained) model from :meth:`model_config`'s dict."""
         return cls(MotionVAEConfig(**d))
 
-    @classmethod
-    def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "MotionVAE":
-        """Restore model, normalization stats and config from a checkpoint; eval mode.
-
-        Reads training checkpoints (``last.pt``/``best.pt``) and exported weights alike.
-        """
-        from smartmocap.priors.checkpoint import load_model_checkpoint
-
-        return load_model_checkpoint(path, "motion_vae", map_location)  # type: ignore[return-value]
+    def checkpoint_stats(self) -> dict[str, Tensor]:
+        """The checkpoint's ``stats``: the feature mean and std, ``(198,)`` each."""
+        return {"mean": self.feat_mean.detach().cpu().clone(), "std": self.feat_std.detach().cpu().clone()}

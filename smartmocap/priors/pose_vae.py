@@ -17,8 +17,7 @@ The input normalization is the first BatchNorm's running statistics (part of the
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -26,6 +25,7 @@ from torch import Tensor, nn
 
 from smartmocap.body.skeleton import NUM_POSE_JOINTS
 from smartmocap.geometry.rotations import matrix_to_axis_angle, rot6d_to_matrix
+from smartmocap.train.checkpoint import Checkpointable
 
 
 @dataclass
@@ -62,13 +62,17 @@ class NormalHead(nn.Module):
         return torch.distributions.Normal(self.mu(h), F.softplus(self.logvar(h)), validate_args=False)
 
 
-class PoseVAE(nn.Module):
+class PoseVAE(Checkpointable):
     """VPoser-v2-layout pose VAE. Methods take any leading batch dims ``...``.
 
     ``encode(body_pose (..., 21, 3) | (..., 63)) -> Normal`` over ``(..., 32)``;
     ``decode(z (..., 32)) -> PoseDecoded(matrot (..., 21, 3, 3), body_pose (..., 21, 3))``;
     ``sample(n, generator) -> PoseDecoded`` with leading dim ``n``.
+    ``PoseVAE.load(path)`` restores model (with its BatchNorm normalization) and training config
+    from a checkpoint (:mod:`smartmocap.train.checkpoint`).
     """
+
+    kind: ClassVar[str] = "pose_vae"
 
     def __init__(self, cfg: PoseVAEConfig | None = None):
         super().__init__()
@@ -156,10 +160,3 @@ class PoseVAE(nn.Module):
                                   joints=n_in // 3))
         model.load_state_dict(sd)
         return model.eval()
-
-    @classmethod
-    def load(cls, path: str | Path, map_location: str | torch.device = "cpu") -> "PoseVAE":
-        """Restore model (with its BatchNorm normalization) and config from a checkpoint; eval mode."""
-        from smartmocap.priors.checkpoint import load_model_checkpoint
-
-        return load_model_checkpoint(path, "pose_vae", map_location)  # type: ignore[return-value]

@@ -1,17 +1,9 @@
 """What differs between the priors' trainings: one small task object per prior kind.
 
-The loop in :mod:`smartmocap.priors.train` calls only this interface (:class:`PriorTask`):
-
-- ``to(device)``: move the task's own tensors (e.g. the pose task's rest joints);
-- ``build_model()``: an untrained model of the configured size;
-- ``kl_weight(epoch)``: the KL weight at a (fractional) epoch;
-- ``loss(model, batch, device, generator, w_kl) -> (loss, terms)``: the batch loss and its
-  unweighted terms (0-d tensors, named by ``terms``), on the device, no host sync;
-- ``eval_sums(model, batch, device) -> (len(metric_names) + 1,) float64``: per-metric sums over
-  the batch's items and the item count (the loop sums them over batches and processes and
-  divides); ``metric_names[0]`` (lower is better) selects ``best.pt``;
-- ``datasets(cfg, train_paths, val_paths, body_model)`` and ``data_stats(train)``: the data of
-  the kind (classmethods: they run before the task exists).
+The tasks implement the training loop's interface (:class:`smartmocap.train.task.TrainTask`,
+:mod:`smartmocap.train.loop`); besides it, ``datasets(cfg, train_paths, val_paths, body_model)``
+and ``data_stats(train)`` make the data of the kind (class/static methods: they run before the
+task exists).
 
 ``TASKS`` maps ``TrainConfig.prior`` to the task class; :func:`make_task` builds one.
 """
@@ -20,41 +12,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor, nn
 from torch.utils.data import Dataset
 
+from smartmocap.data.poses import PoseFrameDataset
+from smartmocap.data.windows import MotionWindowDataset, feature_stats
 from smartmocap.geometry.rotations import axis_angle_to_matrix
 from smartmocap.priors import augment, losses
 from smartmocap.priors.motion_vae import MotionVAE, MotionVAEConfig
 from smartmocap.priors.pose_vae import PoseVAE, PoseVAEConfig
-
-if TYPE_CHECKING:
-    from smartmocap.priors.train import TrainConfig
-
-
-class PriorTask(Protocol):
-    """The interface the training loop uses (module docstring)."""
-
-    checkpoint_kind: ClassVar[str]
-    """``kind`` of the checkpoints (:mod:`smartmocap.priors.checkpoint`)."""
-    terms: ClassVar[tuple[str, ...]]
-    """Names of the loss terms, logged as ``train_<term>``."""
-    metric_names: ClassVar[tuple[str, ...]]
-    """Validation metrics (lower is better); the first one selects ``best.pt``."""
-
-    def to(self, device: torch.device) -> PriorTask: ...
-
-    def build_model(self) -> nn.Module: ...
-
-    def kl_weight(self, epoch: float) -> float: ...
-
-    def loss(self, model: nn.Module, batch: dict[str, Any], device: torch.device, generator: torch.Generator,
-             w_kl: float) -> tuple[Tensor, dict[str, Tensor]]: ...
-
-    def eval_sums(self, model: nn.Module, batch: dict[str, Any], device: torch.device) -> Tensor: ...
+from smartmocap.priors.train_config import TrainConfig
+from smartmocap.train.checkpoint import Checkpointable
 
 
 class MotionTask:
@@ -62,7 +33,8 @@ class MotionTask:
     annealing; validation MPJPE (cm), orientation error (deg) and normalized MSE of the
     encoder mean's reconstruction. ``stats``: feature mean/std (198 each) set on a new model."""
 
-    checkpoint_kind: ClassVar[str] = "motion_vae"
+    model_class: ClassVar[type[Checkpointable]] = MotionVAE
+    description: ClassVar[str] = "motion prior"
     terms: ClassVar[tuple[str, ...]] = ("rec", "kl")
     metric_names: ClassVar[tuple[str, ...]] = ("val_mpjpe_cm", "val_rot_deg", "val_rec")
 
@@ -73,7 +45,7 @@ class MotionTask:
         """Nothing to move (the stats travel with the model)."""
         return self
 
-    def build_model(self) -> nn.Module:
+    def build_model(self) -> MotionVAE:
         cfg = self.cfg
         model = MotionVAE(MotionVAEConfig(width=cfg.width, latent=cfg.latent, frames=cfg.window, dropout=cfg.dropout))
         if self.stats is not None:
@@ -83,7 +55,8 @@ class MotionTask:
     def kl_weight(self, epoch: float) -> float:
         return losses.kl_weight(epoch, self.cfg.kl_cycle_epochs, self.cfg.kl_ramp_epochs, self.cfg.kl_max)
 
-    def loss(self, model, batch, device, generator, w_kl):
+    def loss(self, model: nn.Module, batch: dict[str, Any], device: torch.device, generator: torch.Generator,
+             w_kl: float) -> tuple[Tensor, dict[str, Tensor]]:
         x = batch["x"].to(device, torch.float32, non_blocking=True)  # (B, T, 22, 9)
         if self.cfg.mirror:
             x = augment.random_mirror(x, generator, augment.mirror_features)
@@ -91,7 +64,7 @@ class MotionTask:
         loss, rec, kl = losses.motion_vae_loss(xn_rec, xn, mu, logvar, w_kl, self.cfg.rec_weight)
         return loss, {"rec": rec, "kl": kl}
 
-    def eval_sums(self, model, batch, device):
+    def eval_sums(self, model: MotionVAE, batch: dict[str, Any], device: torch.device) -> Tensor:
         x = batch["x"].to(device, torch.float32)  # (B, T, 22, 9)
         xn = model.normalize(x)  # (B, T, 198)
         mu, _ = model.encode_normalized(xn)
@@ -106,8 +79,6 @@ class MotionTask:
                  body_model: Any) -> tuple[Dataset, Dataset | None]:
         """Random windows of the training clips (re-drawn every epoch), fixed ones of the
         validation clips (data/windows.py)."""
-        from smartmocap.data.windows import MotionWindowDataset
-
         train = MotionWindowDataset(train_paths, body_model, window=cfg.window, windows_per_clip=cfg.windows_per_clip,
                                     generator=torch.Generator().manual_seed(cfg.seed),
                                     speed_range=None if cfg.speed_range is None else tuple(cfg.speed_range),
@@ -122,8 +93,6 @@ class MotionTask:
     @staticmethod
     def data_stats(train: Dataset) -> tuple[Tensor, Tensor]:
         """Feature mean and std (198 each) of the training windows."""
-        from smartmocap.data.windows import feature_stats
-
         mean, std = feature_stats(train)
         return torch.as_tensor(mean), torch.as_tensor(std)
 
@@ -133,7 +102,8 @@ class PoseTask:
     and KL terms (priors/losses.py); validation geodesic error (deg) and MPJPE (cm, NaN without
     ``rest_joints (22, 3)``, which also switch the joint term off)."""
 
-    checkpoint_kind: ClassVar[str] = "pose_vae"
+    model_class: ClassVar[type[Checkpointable]] = PoseVAE
+    description: ClassVar[str] = "pose prior"
     terms: ClassVar[tuple[str, ...]] = ("rot", "jpos", "kl")
     metric_names: ClassVar[tuple[str, ...]] = ("val_rot_deg", "val_mpjpe_cm")
 
@@ -147,20 +117,21 @@ class PoseTask:
             self.rest = self.rest.to(device)
         return self
 
-    def build_model(self) -> nn.Module:
+    def build_model(self) -> PoseVAE:
         return PoseVAE(PoseVAEConfig(hidden=self.cfg.pose_hidden, latent=self.cfg.pose_latent))
 
     def kl_weight(self, epoch: float) -> float:
         return self.cfg.pose_w_kl  # constant; the loss weights it (PoseLossWeights.w_kl)
 
-    def loss(self, model, batch, device, generator, w_kl):
+    def loss(self, model: nn.Module, batch: dict[str, Any], device: torch.device, generator: torch.Generator,
+             w_kl: float) -> tuple[Tensor, dict[str, Tensor]]:
         bp = batch["body_pose"].to(device, torch.float32, non_blocking=True)  # (B, 21, 3)
         if self.cfg.mirror:
             bp = augment.random_mirror(bp, generator, augment.mirror_body_pose)
         R_rec, mu, scale = model(bp, generator)
         return losses.pose_vae_loss(R_rec, axis_angle_to_matrix(bp), mu, scale, self.weights, self.rest)
 
-    def eval_sums(self, model, batch, device):
+    def eval_sums(self, model: PoseVAE, batch: dict[str, Any], device: torch.device) -> Tensor:
         bp = batch["body_pose"].to(device, torch.float32)  # (B, 21, 3)
         R_rec = model.decode_matrot(model.encode(bp).loc)  # (B, 21, 3, 3)
         rot_deg = losses.pose_errors_deg(R_rec, bp).mean(-1)  # (B,)
@@ -177,8 +148,6 @@ class PoseTask:
     def datasets(cls, cfg: TrainConfig, train_paths: Sequence[Path], val_paths: Sequence[Path],
                  body_model: Any) -> tuple[Dataset, Dataset | None]:
         """Every ``pose_frame_stride``-th frame of the clips (data/poses.py)."""
-        from smartmocap.data.poses import PoseFrameDataset
-
         train = PoseFrameDataset.from_clips(train_paths, cfg.pose_frame_stride)
         val = PoseFrameDataset.from_clips(val_paths, cfg.pose_frame_stride) if val_paths else None
         return train, val
@@ -190,7 +159,7 @@ class PoseTask:
 
 
 TASKS: dict[str, type[MotionTask] | type[PoseTask]] = {"motion": MotionTask, "pose": PoseTask}
-"""``TrainConfig.prior`` -> task class."""
+"""``TrainConfig.prior`` (one of ``train_config.PRIORS``) -> task class."""
 
 
 def make_task(cfg: TrainConfig, stats: tuple[Tensor, Tensor] | None = None,

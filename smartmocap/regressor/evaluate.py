@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from smartmocap.eval.align import procrustes_align
+from smartmocap.geometry.align import procrustes_align
 from smartmocap.geometry.rotations import axis_angle_to_matrix, geodesic_angle
 from smartmocap.regressor.estimates import ViewEstimate
 

@@ -20,11 +20,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from smartmocap.body.model import load_body_model
 from smartmocap.io.formats import KeypointFormat, get_format, overlap_format
 from smartmocap.regressor.estimates import ViewEstimate, empty_view
 from smartmocap.regressor.layout import UNION_NAMES, to_union, union_index
-from smartmocap.regressor.model import BodyRegressor
+from smartmocap.regressor.model import BodyRegressor, load_regressor
 from smartmocap.regressor.normalize import normalize_keypoints
+from smartmocap.regressor.pare import find_pare_file, pare_view
 
 
 @torch.no_grad()
@@ -81,8 +83,6 @@ def regress_sequence(seq, model: BodyRegressor | None = None, use_pare: bool = T
     """Per-view estimates of a loaded :class:`smartmocap.io.sequence.Sequence`, in its camera
     order: PARE's output where ``regressor/<camera>/`` holds one (and ``use_pare``), else the
     regressor (``model``; default the shipped weights)."""
-    from smartmocap.regressor.pare import find_pare_file, pare_view
-
     names = list(seq.camera_names)
     views: list[ViewEstimate | None] = [None] * len(names)
     info = RegressInfo()
@@ -92,8 +92,6 @@ def regress_sequence(seq, model: BodyRegressor | None = None, use_pare: bool = T
         if path is None:
             continue
         if body_model is None:
-            from smartmocap.body.model import load_body_model
-
             body_model = load_body_model("standin")
         v, pinfo = pare_view(path, seq.cameras[name].K, seq.frame_ids, body_model)
         views[c] = v
@@ -101,8 +99,6 @@ def regress_sequence(seq, model: BodyRegressor | None = None, use_pare: bool = T
     todo = [c for c, v in enumerate(views) if v is None]
     if todo:
         if model is None:
-            from smartmocap.regressor.train import load_regressor
-
             model = load_regressor()
         K = np.stack([seq.cameras[names[c]].K for c in todo])
         dist = np.stack([seq.cameras[names[c]].dist5 for c in todo])

@@ -20,15 +20,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import ClassVar
 
 import torch
 from torch import Tensor, nn
 
+from smartmocap.errors import InputError
 from smartmocap.geometry.rotations import rot6d_to_matrix
 from smartmocap.regressor.layout import NUM_POINTS
+from smartmocap.train.checkpoint import Checkpointable
 
 LOG_BODY_SIZE = math.log(1.7)
 """Initial ``log(z * s)``: a box of scale ``s`` at depth ``z`` spans ``z * s`` metres (~1.7 m: a standing adult)."""
+
+DEFAULT_REGRESSOR = Path(__file__).resolve().parent.parent / "assets" / "keypoint_regressor.pt"
+"""The shipped weights (:func:`load_regressor`'s default)."""
 
 
 @dataclass
@@ -75,9 +82,11 @@ class _Block(nn.Module):
         return x + self.drop(self.mix(nn.functional.gelu(self.norm(self.conv(x)))))
 
 
-class BodyRegressor(nn.Module):
-    """Keypoints of one view over time -> body, camera-relative root, up direction, shape."""
+class BodyRegressor(Checkpointable):
+    """Keypoints of one view over time -> body, camera-relative root, up direction, shape.
+    ``BodyRegressor.load(path)`` reads a checkpoint (:mod:`smartmocap.train.checkpoint`)."""
 
+    kind: ClassVar[str] = "keypoint_regressor"
     OUT_POSE = 21 * 6
     OUT_FRAME = OUT_POSE + 6 + 2 + 1 + 3  # pose, root 6D, root offset, log(z s), up
 
@@ -143,3 +152,13 @@ class BodyRegressor(nn.Module):
         return {"global_orient_c": rot6d_to_matrix(raw["root6d"]), "body_pose": rot6d_to_matrix(raw["pose6d"]),
                 "transl_c": pelvis, "depth": depth, "up_c": nn.functional.normalize(raw["up"], dim=-1),
                 "betas": raw["betas"]}
+
+
+def load_regressor(path: str | Path | None = None, map_location: str | torch.device = "cpu") -> BodyRegressor:
+    """A trained :class:`BodyRegressor` in eval mode (default: the shipped
+    ``smartmocap/assets/keypoint_regressor.pt``)."""
+    if path is None:
+        path = DEFAULT_REGRESSOR
+        if not path.is_file():
+            raise InputError(path, "the shipped keypoint regressor weights are missing from the installation")
+    return BodyRegressor.load(path, map_location)

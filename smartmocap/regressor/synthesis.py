@@ -38,6 +38,8 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from smartmocap.body.keypoints import KeypointRegressor
+from smartmocap.data.amass import read_amass
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 from smartmocap.geometry.cameras import look_at, project
@@ -124,8 +126,6 @@ class ParamWindowDataset(Dataset):
 
     def __init__(self, clip_paths: Sequence[str | Path], window: int = 64, windows_per_clip: int = 1,
                  generator: torch.Generator | None = None):
-        from smartmocap.data.amass import read_amass
-
         if window < 1 or windows_per_clip < 1:
             raise ValueError("window and windows_per_clip must be >= 1")
         self.window, self.windows_per_clip = int(window), int(windows_per_clip)
@@ -246,8 +246,6 @@ def sample_cameras(pelvis_w: np.ndarray, cfg: ViewSamplerConfig, rng: np.random.
 
 def union_regressor(body_model):
     """The body -> 28 union keypoints regressor of ``body_model``."""
-    from smartmocap.body.keypoints import KeypointRegressor
-
     return KeypointRegressor(body_model, UNION_FORMAT)
 
 

@@ -1,4 +1,4 @@
-"""The regressor's training task for the shared loop (:func:`smartmocap.priors.train.train_prior`).
+"""The regressor's training task for the shared loop (:func:`smartmocap.train.loop.train_loop`).
 
 A training batch holds motion windows (``synthesis.ParamWindowDataset``); :meth:`RegressorTask.loss`
 renders one random view of each (``synthesis.render_views``, seeded from the loop's generator)
@@ -21,6 +21,7 @@ error / 10 % (each error over the benchmark's target, so 4 = every target just m
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -28,12 +29,19 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from torch import Tensor, nn
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, default_collate
 
-from smartmocap.eval.align import procrustes_align
+from smartmocap.geometry.align import procrustes_align
 from smartmocap.geometry.rotations import geodesic_angle
 from smartmocap.regressor.model import BodyRegressor, RegressorNetConfig
-from smartmocap.regressor.synthesis import ViewSamplerConfig, body_keypoints, render_views, union_regressor
+from smartmocap.regressor.synthesis import (
+    ParamWindowDataset,
+    ViewSamplerConfig,
+    body_keypoints,
+    render_views,
+    union_regressor,
+)
+from smartmocap.train.checkpoint import Checkpointable
 
 TARGETS = {"pa_mpjpe_cm": 6.0, "up_deg": 5.0, "orient_deg": 10.0, "depth_pct": 10.0}
 """The benchmark's targets; ``val_score`` sums each error over its target."""
@@ -106,8 +114,6 @@ class RenderedViews(Dataset):
     per-window slices of :func:`render_views`' output."""
 
     def __init__(self, windows: Dataset, body_model, cfg: ViewSamplerConfig, seed: int, chunk: int = 64):
-        from torch.utils.data import default_collate
-
         rng = np.random.default_rng(seed)
         regressor = union_regressor(body_model)
         parts: list[dict[str, Tensor]] = []
@@ -126,9 +132,9 @@ class RenderedViews(Dataset):
 
 
 class RegressorTask:
-    """The task object of the shared training loop (``smartmocap/priors/tasks.py`` interface)."""
+    """The task object of the shared training loop (:class:`smartmocap.train.task.TrainTask`)."""
 
-    checkpoint_kind: ClassVar[str] = "keypoint_regressor"
+    model_class: ClassVar[type[Checkpointable]] = BodyRegressor
     description: ClassVar[str] = "keypoint regressor"
     terms: ClassVar[tuple[str, ...]] = TERMS
     metric_names: ClassVar[tuple[str, ...]] = ("val_score", "val_pa_mpjpe_cm", "val_mpjpe_cm", "val_orient_deg",
@@ -144,12 +150,10 @@ class RegressorTask:
 
     def to(self, device: torch.device) -> RegressorTask:
         if device.type != "cpu":
-            import copy
-
             self.body_model = copy.deepcopy(self.render_model).to(device)
         return self
 
-    def build_model(self) -> nn.Module:
+    def build_model(self) -> BodyRegressor:
         return BodyRegressor(self.net)
 
     def kl_weight(self, epoch: float) -> float:
@@ -163,7 +167,8 @@ class RegressorTask:
                                  self.fps)
         return {k: (v.to(device, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
 
-    def loss(self, model, batch, device, generator, w_kl):
+    def loss(self, model: nn.Module, batch: dict[str, Any], device: torch.device, generator: torch.Generator | None,
+             w_kl: float) -> tuple[Tensor, dict[str, Tensor]]:
         v = self._views(batch, device, generator)
         raw = model(v["points"], v["box"], v["frame_ok"])
         pred = BodyRegressor.decode(raw, v["box"])
@@ -194,7 +199,7 @@ class RegressorTask:
         return loss, terms
 
     @torch.no_grad()
-    def eval_sums(self, model, batch, device):
+    def eval_sums(self, model: BodyRegressor, batch: dict[str, Any], device: torch.device) -> Tensor:
         v = self._views(batch, device, None)
         raw = model(v["points"], v["box"], v["frame_ok"])
         pred = BodyRegressor.decode(raw, v["box"])
@@ -214,8 +219,6 @@ class RegressorTask:
                  val_windows_per_clip: int, views: ViewSamplerConfig, body_model, seed: int
                  ) -> tuple[Dataset, Dataset | None]:
         """Random motion windows of the training clips; fixed rendered views of the validation clips."""
-        from smartmocap.regressor.synthesis import ParamWindowDataset
-
         train = ParamWindowDataset(train_paths, window, windows_per_clip, torch.Generator().manual_seed(seed))
         val = None
         if val_paths:

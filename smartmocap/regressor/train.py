@@ -2,10 +2,11 @@
 
 The data split is the priors' (:func:`smartmocap.data.windows.assign_splits`: the same
 ``val_pool``, ``test_clips``, ``val_fraction`` and ``split_seed`` give the same clips), the views
-are generated on the fly (``synthesis.py``) and the loop is the priors' one
-(:func:`smartmocap.priors.train.train_prior` with :class:`~smartmocap.regressor.task.RegressorTask`):
+are generated on the fly (``synthesis.py``) and the loop is the shared one
+(:mod:`smartmocap.train.loop` with :class:`~smartmocap.regressor.task.RegressorTask`):
 resume from ``last.pt``, ``log.csv``, ``loss.png``, NaN/inf stop with the batch saved, DDP under
-``torchrun``, ``weights.pt`` exported from ``best.pt`` (lowest ``val_score``).
+``torchrun``, ``weights.pt`` exported from ``best.pt`` (lowest ``val_score``). The trained model
+loads with :func:`smartmocap.regressor.model.load_regressor` (or ``BodyRegressor.load``).
 """
 
 from __future__ import annotations
@@ -14,15 +15,22 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import torch
+from torch.utils.data import Dataset
 
 from smartmocap import config
+from smartmocap.body.model import load_body_model
+from smartmocap.data.clips import find_clips, oversample
+from smartmocap.data.windows import assign_splits
 from smartmocap.errors import InputError
-from smartmocap.regressor.model import RegressorNetConfig
+from smartmocap.regressor.model import RegressorNetConfig, load_regressor
 from smartmocap.regressor.synthesis import ViewSamplerConfig
 from smartmocap.regressor.task import LossWeights, RegressorTask
+from smartmocap.train.loop import LoopConfig, start_run, train_loop
+
+__all__ = ["RegressorTrainConfig", "build_task_and_data", "load_config", "load_regressor", "train_regressor"]
 
 
 @dataclass
@@ -141,12 +149,8 @@ def load_config(path: str | Path | None, sets: Sequence[str] = ()) -> RegressorT
     return cfg
 
 
-def build_task_and_data(cfg: RegressorTrainConfig) -> tuple[RegressorTask, Any, Any]:
+def build_task_and_data(cfg: RegressorTrainConfig) -> tuple[RegressorTask, Dataset, Dataset | None]:
     """The task and its (train, val) data sets from ``cfg.data`` (every input check happens here)."""
-    from smartmocap.body.model import load_body_model
-    from smartmocap.data.windows import assign_splits
-    from smartmocap.priors.train import find_clips, oversample
-
     paths = find_clips(cfg.data)
     split = assign_splits(paths, cfg.val_fraction, cfg.split_seed, cfg.val_pool, cfg.test_clips)
     if not split["train"]:
@@ -158,25 +162,12 @@ def build_task_and_data(cfg: RegressorTrainConfig) -> tuple[RegressorTask, Any, 
 
 
 def train_regressor(cfg: RegressorTrainConfig, resume: str | Path | None = None, overwrite: bool = False,
-                    task_and_data: tuple[RegressorTask, Any, Any] | None = None) -> Path:
+                    task_and_data: tuple[RegressorTask, Dataset, Dataset | None] | None = None) -> Path:
     """Train the regressor; returns the run directory (module docstring).
     ``task_and_data`` replaces ``cfg.data`` (tests, custom data)."""
     cfg.validate()
     if cfg.num_threads > 0:
         torch.set_num_threads(cfg.num_threads)
     task, train, val = task_and_data if task_and_data is not None else build_task_and_data(cfg)
-    from smartmocap.priors.train import train_prior
-
-    return train_prior(cfg, resume=resume, overwrite=overwrite, datasets=(train, val), task=task)  # type: ignore[arg-type]
-
-
-def load_regressor(path: str | Path | None = None, map_location: str | torch.device = "cpu"):
-    """A trained :class:`~smartmocap.regressor.model.BodyRegressor` in eval mode (default: the
-    shipped ``smartmocap/assets/keypoint_regressor.pt``)."""
-    from smartmocap.priors.checkpoint import load_model_checkpoint
-
-    if path is None:
-        path = Path(__file__).resolve().parent.parent / "assets" / "keypoint_regressor.pt"
-        if not path.is_file():
-            raise InputError(path, "the shipped keypoint regressor weights are missing from the installation")
-    return load_model_checkpoint(path, "keypoint_regressor", map_location)
+    run = start_run(LoopConfig.from_run_config(cfg), RegressorTask, resume, overwrite)
+    return train_loop(run, task, train, val, cfg, data_source=", ".join(cfg.data) or None)

@@ -28,6 +28,7 @@ from torch import Tensor
 from smartmocap.data.amass import AmassClip, read_amass, resample_clip
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
+from smartmocap.geometry.canonical import canonical_transform
 
 # Columns: world images of the body's X (left), Y (up), Z (forward) axes at heading 0 (+Y forward).
 BODY_TO_WORLD = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -220,8 +221,6 @@ def canonicalize_motion_params(motion: Motion, body_model) -> tuple[Motion, np.n
     0's pelvis, its forward on +Y. SMPL rotates about the pelvis, so the translation maps as
     ``transl' = R (transl + j0) + t - j0`` with ``j0`` the rest pelvis of the betas.
     """
-    from smartmocap.geometry.canonical import canonical_transform
-
     first = motion.slice(0, 1)
     out = pose_body(body_model, first, return_vertices=False)
     pelvis0 = out.joints[0, 0].double()

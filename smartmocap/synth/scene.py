@@ -31,13 +31,21 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
+import cv2
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from smartmocap import __version__, config
+from smartmocap.body.keypoints import KeypointRegressor
+from smartmocap.body.model import load_body_model
 from smartmocap.errors import InputError
 from smartmocap.geometry.cameras import project, world_to_camera
+from smartmocap.io.cameras_yaml import CameraSpec, SequenceConfig
 from smartmocap.io.formats import get_format
+from smartmocap.io.results import save_result
+from smartmocap.io.sequence import write_sequence
+from smartmocap.render.painter import render_mesh
 from smartmocap.synth.motion import (
     Motion,
     builtin_motion,
@@ -232,11 +240,6 @@ def _render_images(out: Path, rig: Rig, bodies_w: list[np.ndarray], faces: np.nd
                    frame_ids: np.ndarray, progress: bool) -> None:
     """``images/<cam>/<cam>_<frame:012d>.png``: the bodies (subject first, ``(T, V, 3)`` each)
     rendered with each camera on a grey background."""
-    import cv2
-    from tqdm import tqdm
-
-    from smartmocap.viz.render import render_mesh
-
     colors = [(0.72, 0.75, 0.85), (0.85, 0.62, 0.45)]
     # depth (B, C, T) of each body's centroid per camera and frame
     centroids = torch.from_numpy(np.stack([b.mean(1) for b in bodies_w])).double()  # (B, T, 3)
@@ -260,12 +263,6 @@ def _render_images(out: Path, rig: Rig, bodies_w: list[np.ndarray], faces: np.nd
 
 def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
     """Generate the scene described by ``cfg`` and write it to ``cfg.out`` (module docstring)."""
-    from smartmocap.body.keypoints import KeypointRegressor
-    from smartmocap.body.model import load_body_model
-    from smartmocap.io.cameras_yaml import CameraSpec, SequenceConfig
-    from smartmocap.io.results import save_result
-    from smartmocap.io.sequence import write_sequence
-
     validate_config(cfg)
     fmt = get_format(cfg.keypoint_format)
     body_model = load_body_model(cfg.body_model)

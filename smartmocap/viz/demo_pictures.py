@@ -13,7 +13,9 @@ What ``smartmocap demo`` draws (full overlay videos and the 3D scene are ``smart
 - :func:`trajectory_plot`: a top-down and an oblique 3D view of the fitted and the true root
   trajectories and camera centres (matplotlib, without pyplot's global state).
 
-Images are ``uint8 (H, W, 3)`` RGB; cameras follow the project convention (``viz/render.py``).
+Images are ``uint8 (H, W, 3)`` RGB; cameras follow the project convention (``render/painter.py``);
+the colours (:data:`~smartmocap.viz.overlay.CANVAS_RGB`, ``MESH_RGB``, ``REPROJECTED_RGB``) and the
+posed mesh (:func:`~smartmocap.viz.overlay.fitted_vertices`) are ``viz/overlay.py``'s.
 """
 
 from __future__ import annotations
@@ -26,13 +28,7 @@ import cv2
 import numpy as np
 
 from smartmocap.io.formats import KeypointFormat
-
-CANVAS_RGB = (232, 232, 228)
-"""The neutral canvas behind the mesh when the sequence has no images."""
-MESH_RGB = (0.95, 0.55, 0.25)
-"""Colour of the fitted mesh (orange: apart from the synthetic images' grey-blue true body)."""
-REPROJECTED_RGB = (215, 25, 35)
-"""Colour of the fit's reprojected keypoints."""
+from smartmocap.viz.overlay import CANVAS_RGB, fitted_vertices, overlay_frame
 
 
 def picture_frames(num_frames: int, count: int, skip: int = 0) -> list[int]:
@@ -65,9 +61,10 @@ def camera_picture(vertices, faces, K, image_size: tuple[int, int], R_w2c, t_w2c
     ``vertices (V, 3)`` world, ``faces (F, 3)``, ``K (3, 3)``, ``image_size (width, height)`` of the
     camera; ``detected (K, 3)`` (u, v, confidence; 0 = not detected) and ``reprojected (K, 2)``
     pixels of the camera (NaN: none), either None; ``background``: an image of the camera's size
-    or None for :data:`CANVAS_RGB`. ``alpha``: the mesh's opacity. The picture shows the camera's
-    pixel ``u`` at ``scale * u - offset`` and is ``size (width, height)`` (default: the image times
-    ``scale``), so ``offset`` and ``size`` cut out a zoomed detail. -> ``uint8 (height, width, 3)``.
+    or None for :data:`~smartmocap.viz.overlay.CANVAS_RGB`. ``alpha``: the mesh's opacity. The
+    picture shows the camera's pixel ``u`` at ``scale * u - offset`` and is ``size (width, height)``
+    (default: the image times ``scale``), so ``offset`` and ``size`` cut out a zoomed detail.
+    -> ``uint8 (height, width, 3)``.
     """
     w, h = size or (max(1, int(round(image_size[0] * scale))), max(1, int(round(image_size[1] * scale))))
     ox, oy = float(offset[0]), float(offset[1])
@@ -89,8 +86,6 @@ def camera_picture(vertices, faces, K, image_size: tuple[int, int], R_w2c, t_w2c
         det[:, :2] = to_picture(det[:, :2])
     if reprojected is not None:
         rep = to_picture(np.asarray(reprojected, np.float64)[:, :2])
-    from smartmocap.viz.overlay import overlay_frame  # the z-buffered overlay (imports this module)
-
     img, _ = overlay_frame(vertices, faces, Ks, R_w2c, t_w2c, (w, h), background=base, detected=det, reprojected=rep,
                            fmt=fmt, alpha=alpha)
     if caption:
@@ -136,27 +131,6 @@ def with_inset(picture: np.ndarray, box: np.ndarray | None, scale: float, render
     c1 = (centre + np.float64([iw, ih]) / zoom / 2) * scale
     cv2.rectangle(out, tuple(int(v) for v in c0), tuple(int(v) for v in c1), (90, 90, 90), 1)
     return out
-
-
-def _rotations(axis_angle: np.ndarray):
-    import torch
-
-    from smartmocap.geometry.rotations import axis_angle_to_matrix
-
-    return axis_angle_to_matrix(torch.as_tensor(np.asarray(axis_angle, np.float32)))
-
-
-def fitted_vertices(result: dict, body_model, frames: Sequence[int]) -> np.ndarray:
-    """The mesh of a result.npz dict at ``frames``: ``(len(frames), V, 3)`` world."""
-    import torch
-
-    f = list(frames)
-    go = _rotations(result["global_orient"][f])
-    bp = _rotations(np.asarray(result["body_pose"])[f].reshape(len(f), 21, 3))
-    with torch.no_grad():
-        out = body_model(torch.as_tensor(np.asarray(result["betas"], np.float32)), go, bp,
-                         torch.as_tensor(np.asarray(result["transl"], np.float32)[f]))
-    return out.vertices.double().cpu().numpy()
 
 
 def write_camera_pictures(result: dict, body_model, fmt: str | KeypointFormat, image_sizes: np.ndarray,

@@ -14,33 +14,50 @@ sequence and the body model) or any result.npz-schema file, e.g. a synthetic sce
 file's ``image_size``, else ``2 * principal point + 1``. Cameras run in parallel processes
 (``workers``); one frame is :func:`overlay_frame`, a pure function.
 
-Helpers shared with ``viz/scene3d.py``: :func:`load_context`,
-:func:`parse_frames`, :func:`body_vertices`, :func:`check_outputs`, :class:`VideoOut`.
+Helpers shared with ``viz/scene3d.py`` and ``viz/demo_pictures.py``: :func:`load_context`,
+:func:`parse_frames`, :func:`body_vertices`, :func:`fitted_vertices`, :func:`check_outputs`,
+:class:`VideoOut`, and the colours :data:`CANVAS_RGB`, :data:`MESH_RGB`, :data:`REPROJECTED_RGB`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing as mp
 import os
 import queue
 import re
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+import torch
+from tqdm import tqdm
 
+from smartmocap import config
+from smartmocap.body.model import load_body_model
 from smartmocap.errors import InputError
+from smartmocap.geometry.rotations import axis_angle_to_matrix
+from smartmocap.io.cameras_yaml import read_cameras_yaml
 from smartmocap.io.formats import KeypointFormat, format_for_count, get_format
+from smartmocap.io.keypoints import frame_id_from_name, list_keypoint_files
 from smartmocap.io.result_files import result_file, result_settings
-from smartmocap.viz import raster
-from smartmocap.viz.demo_pictures import CANVAS_RGB, MESH_RGB, REPROJECTED_RGB
-from smartmocap.viz.render import draw_keypoints
+from smartmocap.io.results import load_result
+from smartmocap.io.sequence import _frame_axis
+from smartmocap.render import raster
+from smartmocap.render.painter import draw_keypoints
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+CANVAS_RGB = (232, 232, 228)
+"""The neutral canvas behind the mesh when the sequence has no images."""
+MESH_RGB = (0.95, 0.55, 0.25)
+"""Colour of the fitted mesh (orange: apart from the synthetic images' grey-blue true body)."""
+REPROJECTED_RGB = (215, 25, 35)
+"""Colour of the fit's reprojected keypoints."""
 
 
 @dataclass
@@ -113,9 +130,6 @@ class ResultContext:
         r = self.result
         if "input_frame" not in r or self.sequence is None:
             return np.asarray(r["frame_ids"], np.int64)
-        from smartmocap.io.keypoints import list_keypoint_files
-        from smartmocap.io.sequence import _frame_axis
-
         ids = []
         for name in self.names:
             folder = self.sequence / "keypoints" / name
@@ -132,9 +146,6 @@ def load_context(result_path: str | Path, sequence: str | Path | None = None, bo
                  ) -> ResultContext:
     """Load ``result_path`` (a result file) and find its sequence folder, body model, image sizes,
     distortion and keypoint format; InputError naming the bad file."""
-    from smartmocap.io.cameras_yaml import read_cameras_yaml
-    from smartmocap.io.results import load_result
-
     path = Path(result_path)
     result = load_result(path)
     names = [str(n) for n in np.asarray(result["camera_names"]).tolist()]
@@ -183,8 +194,6 @@ def load_context(result_path: str | Path, sequence: str | Path | None = None, bo
         fmt = None
     spec = str(body_model or found.get("body_model") or "standin")
     if spec != "standin" and "vertices" not in result:
-        from smartmocap.body.model import load_body_model
-
         load_body_model(spec)  # a bad model file fails here, before any work (InputError naming it)
     return ResultContext(path, result, seq, spec, sizes, dist, fmt, names)
 
@@ -237,18 +246,29 @@ def check_outputs(paths: Sequence[Path], overwrite: bool) -> None:
                 p.unlink()
 
 
+def _rotations(axis_angle: np.ndarray) -> torch.Tensor:
+    return axis_angle_to_matrix(torch.as_tensor(np.asarray(axis_angle, np.float32)))
+
+
+def fitted_vertices(result: dict, body_model, frames: Sequence[int]) -> np.ndarray:
+    """The mesh of a result.npz dict at ``frames``: ``(len(frames), V, 3)`` world."""
+    f = list(frames)
+    go = _rotations(result["global_orient"][f])
+    bp = _rotations(np.asarray(result["body_pose"])[f].reshape(len(f), 21, 3))
+    with torch.no_grad():
+        out = body_model(torch.as_tensor(np.asarray(result["betas"], np.float32)), go, bp,
+                         torch.as_tensor(np.asarray(result["transl"], np.float32)[f]))
+    return out.vertices.double().cpu().numpy()
+
+
 def body_vertices(result: dict, body_model, rows: Sequence[int], chunk: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """The mesh of ``result`` at ``rows``: ``(vertices (N, V, 3) float32 world, faces (F, 3) int64)``.
     Uses the result's ``vertices`` when present, else poses ``body_model`` (a spec or a loaded model)."""
     rows = list(rows)
-    from smartmocap.body.model import load_body_model
-
     model = load_body_model(body_model) if isinstance(body_model, (str, Path)) else body_model
     faces = model.faces.cpu().numpy().astype(np.int64)
     if "vertices" in result and np.asarray(result["vertices"]).shape[1] == model.num_vertices:
         return np.asarray(result["vertices"], np.float32)[rows], faces
-    from smartmocap.viz.demo_pictures import fitted_vertices
-
     parts = [fitted_vertices(result, model, rows[i:i + chunk]).astype(np.float32) for i in range(0, len(rows), chunk)]
     return np.concatenate(parts), faces
 
@@ -302,8 +322,6 @@ def write_png(path: Path, rgb: np.ndarray, bgr: np.ndarray | None = None) -> Non
 
 def image_index(folder: Path | None) -> dict[int, Path]:
     """Frame id (the last integer of the name) -> image file of ``images/<camera>/``; {} without one."""
-    from smartmocap.io.keypoints import frame_id_from_name
-
     if folder is None or not folder.is_dir():
         return {}
     out: dict[int, Path] = {}
@@ -556,9 +574,6 @@ def run_jobs(jobs: list[CameraJob], vertices: np.ndarray, faces: np.ndarray, wor
     """Run camera jobs, in ``workers`` spawned processes when > 1 (else here); ``tick(n)`` as frames finish."""
     if workers <= 1 or len(jobs) <= 1:
         return [render_camera(j, vertices, faces, tick=(lambda: tick(1)) if tick else None) for j in jobs]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     ctx = mp.get_context("spawn")
     ticks = ctx.Queue()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
@@ -584,10 +599,6 @@ def run_jobs(jobs: list[CameraJob], vertices: np.ndarray, faces: np.ndarray, wor
 
 def render_overlays(cfg: OverlayConfig, plan: OverlayPlan | None = None) -> dict[str, Any]:
     """Run ``smartmocap render overlay`` -> ``{"out", "cameras": {name: [files]}, "frames", "seconds"}``."""
-    from tqdm import tqdm
-
-    from smartmocap import config
-
     t0 = time.time()
     plan = plan or plan_overlay(cfg)
     out = plan.out

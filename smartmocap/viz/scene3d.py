@@ -10,7 +10,7 @@ green-grey beside the coloured estimate, like the paper's Fig. 5. Written as
 ``<out>/frames/scene_<frame id:06d>.png``, ``<out>/scene.mp4`` and ``<out>/scene_config.yaml``
 (the resolved :class:`SceneConfig`).
 
-Meshes go through the z-buffer rasterizer (``viz/raster.py``); lines (grid, frusta, trajectories,
+Meshes go through the z-buffer rasterizer (``render/raster.py``); lines (grid, frusta, trajectories,
 bones) are cut into short segments, drawn far to near with OpenCV into a colour layer and a depth
 layer, and shown where no surface is nearer (:func:`draw_segments`). World frame Z-up; the
 virtual camera uses the project's OpenCV convention. Pure functions except :func:`render_scene`.
@@ -27,12 +27,17 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
+from smartmocap import config
+from smartmocap.body.skeleton import BODY_PARENTS
 from smartmocap.errors import InputError
+from smartmocap.eval.metrics import match_truth
 from smartmocap.io.result_files import result_file, result_settings, truth_file
-from smartmocap.viz import raster
-from smartmocap.viz.demo_pictures import MESH_RGB
+from smartmocap.io.results import load_result
+from smartmocap.render import raster
 from smartmocap.viz.overlay import (
+    MESH_RGB,
     VideoOut,
     body_vertices,
     check_outputs,
@@ -46,7 +51,7 @@ BACKGROUND_RGB = (248, 248, 246)
 GRID_RGB = (200, 200, 198)
 AXIS_RGB = (150, 150, 148)
 TRUTH_MESH_RGB = (0.62, 0.74, 0.62)
-"""The truth's mesh (green-grey); the estimate's is ``demo_pictures.MESH_RGB`` (orange)."""
+"""The truth's mesh (green-grey); the estimate's is ``overlay.MESH_RGB`` (orange)."""
 TRUTH_LINE_RGB = (96, 128, 96)
 """The truth's frusta and bones."""
 TRUTH_RAMP = ((200, 225, 200), (30, 95, 30))
@@ -363,8 +368,6 @@ def frame_segments(actors: Sequence[Actor], i: int, image_sizes: np.ndarray, fru
                    time_s: float):
     """Segments of frame ``i``: frusta, current-position dots and, with ``skeleton``, the bones ->
     ``(p0, p1 (N, 3), rgb (N, 3), thickness (N,))``."""
-    from smartmocap.body.skeleton import BODY_PARENTS
-
     P0, P1, RGB, TH = [], [], [], []
 
     def add(a, b, rgb, th):
@@ -467,9 +470,6 @@ class ScenePlan:
 
 def plan_scene(cfg: SceneConfig) -> ScenePlan:
     """Check every setting, the inputs and the output folder; InputError naming the problem."""
-    from smartmocap.eval.metrics import match_truth
-    from smartmocap.io.results import load_result
-
     w, h = (int(x) for x in cfg.size)
     if w < 64 or h < 64:
         raise InputError(None, f"size must be at least 64 x 64, got {w} x {h}")
@@ -604,10 +604,6 @@ def draw_scene(setup: SceneSetup, i: int, caption: str | None = None) -> np.ndar
 
 def render_scene(cfg: SceneConfig, plan: ScenePlan | None = None) -> dict[str, Any]:
     """Run ``smartmocap render scene`` -> ``{"out", "files", "frames", "seconds"}``."""
-    from tqdm import tqdm
-
-    from smartmocap import config
-
     t0 = time.time()
     plan = plan or plan_scene(cfg)
     out, rows, ctx = plan.out, plan.rows, plan.ctx

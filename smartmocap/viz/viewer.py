@@ -41,8 +41,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from smartmocap.body.model import load_body_model
+from smartmocap.body.skeleton import BODY_PARENTS
 from smartmocap.errors import InputError
+from smartmocap.eval.metrics import match_truth
+from smartmocap.eval.world import world_alignment
+from smartmocap.geometry.rotations import axis_angle_to_matrix
+from smartmocap.io.result_files import result_file, truth_file
+from smartmocap.io.results import load_result
 
 ASSETS = Path(__file__).resolve().parent / "viewer_assets"
 VERTEX_STEP = 0.0005
@@ -131,10 +139,6 @@ def decode_array(enc: dict[str, Any] | None) -> np.ndarray | None:
 # ---------------------------------------------------------------------------------------------
 def posed_vertices(result: dict, body_model) -> np.ndarray:
     """The posed mesh of every frame of a result.npz dict, ``(T, V, 3)`` world (float32)."""
-    import torch
-
-    from smartmocap.geometry.rotations import axis_angle_to_matrix
-
     T = int(np.asarray(result["transl"]).shape[0])
     go = axis_angle_to_matrix(torch.as_tensor(np.asarray(result["global_orient"], np.float32)))
     bp = axis_angle_to_matrix(torch.as_tensor(np.asarray(result["body_pose"], np.float32).reshape(T, 21, 3)))
@@ -158,8 +162,6 @@ def align_truth(result: dict, truth: dict) -> tuple[dict, dict[str, Any]]:
     """``truth`` (already matched to the result's cameras and frames) mapped into the result's
     world: joints, vertices (key ``vertices``, when present) and camera poses.
     -> (aligned copy, {"scale", "R", "t"} of ``x_true = s R x_result + t``)."""
-    from smartmocap.eval.world import world_alignment
-
     s, R, t = world_alignment(np.asarray(result["joints"], np.float64), np.asarray(truth["joints"], np.float64))
     out = dict(truth)
 
@@ -213,8 +215,6 @@ def build_viewer_data(result: dict, *, faces: np.ndarray | None = None, vertices
     (T, V, 3)`` (and ``truth_vertices``) for a mesh; without ``faces`` the page shows skeletons.
     ``every``: keep every ``every``-th frame (the first frame is kept).
     """
-    from smartmocap.body.skeleton import BODY_PARENTS
-
     every = int(every)
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
@@ -314,9 +314,6 @@ def write_viewer(result: str | Path, out: str | Path | None = None, *, gt: str |
     (module docstring). ``mesh``: the posed mesh of ``body_model`` (else skeletons only).
     Every input is checked, and ``out`` must not exist unless ``overwrite``, before any work;
     problems raise :class:`InputError` naming the file."""
-    from smartmocap.io.result_files import result_file, truth_file
-    from smartmocap.io.results import load_result
-
     every = int(every)
     if every < 1:
         raise InputError(None, f"every must be >= 1, got {every}")
@@ -331,13 +328,9 @@ def write_viewer(result: str | Path, out: str | Path | None = None, *, gt: str |
     raw = load_result(tp) if tp is not None else None
     truth = alignment = None
     if raw is not None:
-        from smartmocap.eval.metrics import match_truth
-
         truth = match_truth(res, raw, rp, tp)
     bm = faces = verts = None
     if mesh:
-        from smartmocap.body.model import load_body_model
-
         bm = load_body_model(body_model)
         faces = bm.faces.cpu().numpy()
         verts = _mesh_of(res, rp, bm, body_model)

@@ -1,6 +1,6 @@
 """A CPU triangle rasterizer with a z-buffer, in numpy, and Lambert shading with a headlight.
 
-Conventions (the project's, ``viz/render.py``): camera-frame points use OpenCV axes (x right,
+Conventions (the project's, ``render/painter.py``): camera-frame points use OpenCV axes (x right,
 y down, z forward); a pixel is ``u = K @ x_c / z``; **pixel (col x, row y) has its centre at the
 integer coordinates (x, y)** (so an image of width W spans ``-0.5 .. W - 0.5``). A pixel is
 covered by a triangle when its centre lies inside the triangle or on its boundary (within
