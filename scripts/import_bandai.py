@@ -90,9 +90,9 @@ def check_outputs(jobs: list[tuple[Path, str]], out: Path, overwrite: bool, resu
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from smartmocap.cli.import_bvh_cmd import config_from_args, run_import, summary_line
-    from smartmocap.errors import InputError
+    from smartmocap.errors import run_reporting_errors
 
-    try:
+    def import_all() -> int:
         config_from_args(args)  # option errors before any work
         jobs = dataset_folders(args.repo)
         check_outputs(jobs, args.out, args.overwrite, args.resume)
@@ -100,13 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{folder} -> {args.out / out_name}", file=sys.stderr)
             summary = run_import(folder, args.out / out_name, "bandai", args)
             print(summary_line(summary))
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted (rerun with --resume to continue)", file=sys.stderr)
-        return 130
-    return 0
+        return 0
+
+    return run_reporting_errors(import_all, interrupted="interrupted (rerun with --resume to continue)")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,14 @@
-"""The one exception type for bad user input.
+"""The one exception type for bad user input, and how a command reports it.
 
 Readers raise :class:`InputError` with the offending file and what is wrong, before any work
-starts; the CLI prints it as one line (``error: <file>: <problem>``) and exits with status 2.
+starts; the CLI (and a batch entry's process) prints it as one line (``error: <file>: <problem>``)
+and exits with status 2 (:func:`run_reporting_errors`).
 """
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -16,3 +19,16 @@ class InputError(ValueError):
         self.path = None if path is None else Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path is not None else problem)
+
+
+def run_reporting_errors(run: Callable[[], int], interrupted: str = "interrupted") -> int:
+    """The exit status of a command's ``run()``: its own, or 2 after bad input (one line
+    ``error: <InputError>`` on stderr), or 130 after Ctrl-C (``interrupted`` on stderr)."""
+    try:
+        return run()
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(interrupted, file=sys.stderr)
+        return 130

@@ -194,30 +194,16 @@ def test_a_zoomed_detail_shows_the_same_mesh_larger():
 
 
 def test_the_report_document_renders_to_markdown_and_html(tmp_path):
-    from smartmocap.demo.document import (
-        Bold,
-        Bullets,
-        Code,
-        CodeBlock,
-        Document,
-        Figures,
-        Lines,
-        Link,
-        Paragraph,
-        Picture,
-        Section,
-        Table,
-        to_html,
-        to_markdown,
-    )
+    from smartmocap.demo import document as d
 
     cv2.imwrite(str(tmp_path / "p.png"), np.zeros((2, 2, 3), np.uint8))
-    doc = Document("T", [Paragraph(["a ", Code("x<y"), " ", Bold("b")]), CodeBlock("cmd --x")], [
-        Section("S", [Lines([["one"], ["two"]]), Table(["k", "v"], [["a", "1.5 ± 0.2"]]),
-                      Bullets([[Link("l", "u.html")]]), Figures([Picture("p.png", "cap"), Picture("no.png", "gone")])])])
-    assert to_markdown(doc) == ("# T\n\na `x<y` **b**\n\n```\ncmd --x\n```\n\n## S\n\none  \ntwo\n\n"
+    doc = d.Document("T", [d.Paragraph(["a ", d.Code("x<y"), " ", d.Bold("b")]), d.CodeBlock("cmd --x")], [
+        d.Section("S", [d.Lines([["one"], ["two"]]), d.Table(["k", "v"], [["a", "1.5 ± 0.2"]]),
+                        d.Bullets([[d.Link("l", "u.html")]]),
+                        d.Figures([d.Picture("p.png", "cap"), d.Picture("no.png", "gone")])])])
+    assert d.to_markdown(doc) == ("# T\n\na `x<y` **b**\n\n```\ncmd --x\n```\n\n## S\n\none  \ntwo\n\n"
                                 "| k | v |\n|---|---|\n| a | 1.5 ± 0.2 |\n\n- [l](u.html)\n\n![cap](p.png) ![gone](no.png)\n")
-    page = to_html(doc, tmp_path)
+    page = d.to_html(doc, tmp_path)
     assert page.startswith("<!DOCTYPE html>") and "<title>T</title>" in page and "<h1>T</h1>\n" in page
     assert "<p>a <code>x&lt;y</code> <b>b</b></p>" in page and "<p>one<br>\ntwo</p>" in page
     assert "<th>k</th>" in page and '<td class="num">1.5 ± 0.2</td>' in page and '<a href="u.html">l</a>' in page

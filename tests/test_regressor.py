@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from smartmocap import config
 from smartmocap.body.model import load_body_model
 from smartmocap.cli.main import main
 from smartmocap.errors import InputError
@@ -276,10 +277,14 @@ def test_the_loop_takes_its_settings_from_the_training_configs():
 
     from smartmocap.priors.train_config import TrainConfig
 
-    for cfg in (RegressorTrainConfig(), TrainConfig()):
-        loop = LoopConfig.from_run_config(cfg)
-        assert all(getattr(loop, f.name) == getattr(cfg, f.name) for f in fields(LoopConfig))
-    assert LoopConfig.from_run_config(RegressorTrainConfig()).epochs == 20
+    for cls in (RegressorTrainConfig, TrainConfig):
+        assert issubclass(cls, LoopConfig)
+        assert {f.name for f in fields(LoopConfig)} <= {f.name for f in fields(cls)}
+        docs = config.field_docs(cls)
+        assert all(docs[f.name] for f in fields(LoopConfig))  # inherited docs of redeclared fields
+    reg, prior = RegressorTrainConfig(), TrainConfig()
+    assert (reg.epochs, reg.export_dtype, reg.out, prior.epochs, prior.out) == (20, "float16", "runs/regressor",
+                                                                                100, "runs/prior")
 
 
 def test_shipped_config_loads_and_bad_values_are_named(tmp_path):

@@ -83,7 +83,7 @@ def test_motion_loss_numbers():
 
 
 def test_learning_rate_schedules():
-    c = LoopConfig.from_run_config(TrainConfig(lr=1e-3, min_lr=1e-4, lr_schedule="cosine", warmup_steps=10))
+    c = TrainConfig(lr=1e-3, min_lr=1e-4, lr_schedule="cosine", warmup_steps=10)
     assert learning_rate(c, 0, 110) == pytest.approx(1e-4)
     assert learning_rate(c, 10, 110) == pytest.approx(1e-3)
     assert learning_rate(c, 60, 110) == pytest.approx(5.5e-4)

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from smartmocap import config
-from smartmocap.errors import InputError
+from smartmocap.errors import run_reporting_errors
 from smartmocap.fitting.config import FitConfig
 from smartmocap.fitting.fit import fit
 
@@ -24,21 +24,18 @@ def fit_task(path: str | Path) -> Path:
     return fit(cfg)
 
 
+def _fit_and_report(path: str) -> int:
+    out = fit_task(path)
+    print(f"wrote {out / 'result.npz'} (stages: {out / 'stages'}, summary: {out / 'summary.json'})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if len(argv) != 1:
         print("usage: python -m smartmocap.batch.child CONFIG.yaml", file=sys.stderr)
         return 2
-    try:
-        out = fit_task(argv[0])
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    print(f"wrote {out / 'result.npz'} (stages: {out / 'stages'}, summary: {out / 'summary.json'})")
-    return 0
+    return run_reporting_errors(lambda: _fit_and_report(argv[0]))
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import importlib
 import sys
 
 from smartmocap import __version__
-from smartmocap.errors import InputError
+from smartmocap.errors import run_reporting_errors
 
 # (command, module) in the order ``smartmocap --help`` lists them.
 COMMANDS: list[tuple[str, str]] = [
@@ -72,14 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2
-    try:
-        return int(args._run(args) or 0)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return run_reporting_errors(lambda: int(args._run(args) or 0))
 
 
 if __name__ == "__main__":

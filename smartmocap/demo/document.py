@@ -17,7 +17,7 @@ import base64
 import html
 import re
 import string
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -124,20 +124,27 @@ class Document:
     sections: list[Section] = field(default_factory=list)
 
 
-# ---- markdown ----------------------------------------------------------------------------------
-
-def _md_spans(spans: Sequence[Span]) -> str:
+def _write_spans(spans: Sequence[Span], bold: Callable[[str], str], code: Callable[[str], str],
+                 link: Callable[[str, str], str], plain: Callable[[str], str]) -> str:
+    """The spans, each written by the function of its kind (``link(text, href)``), joined."""
     out = []
     for s in spans:
         if isinstance(s, Bold):
-            out.append(f"**{s.text}**")
+            out.append(bold(s.text))
         elif isinstance(s, Code):
-            out.append(f"`{s.text}`")
+            out.append(code(s.text))
         elif isinstance(s, Link):
-            out.append(f"[{s.text}]({s.href})")
+            out.append(link(s.text, s.href))
         else:
-            out.append(s)
+            out.append(plain(s))
     return "".join(out)
+
+
+# ---- markdown ----------------------------------------------------------------------------------
+
+def _md_spans(spans: Sequence[Span]) -> str:
+    return _write_spans(spans, lambda t: f"**{t}**", lambda t: f"`{t}`", lambda t, href: f"[{t}]({href})",
+                        lambda t: t)
 
 
 def _md_block(b: Block) -> str:
@@ -172,17 +179,8 @@ _NUMERIC = re.compile(r"^[-+]?\d[\d.]*( ± [\d.]+)?%?$")
 
 
 def _html_spans(spans: Sequence[Span]) -> str:
-    out = []
-    for s in spans:
-        if isinstance(s, Bold):
-            out.append(f"<b>{html.escape(s.text)}</b>")
-        elif isinstance(s, Code):
-            out.append(f"<code>{html.escape(s.text)}</code>")
-        elif isinstance(s, Link):
-            out.append(f'<a href="{html.escape(s.href)}">{html.escape(s.text)}</a>')
-        else:
-            out.append(html.escape(s))
-    return "".join(out)
+    return _write_spans(spans, lambda t: f"<b>{html.escape(t)}</b>", lambda t: f"<code>{html.escape(t)}</code>",
+                        lambda t, href: f'<a href="{html.escape(href)}">{html.escape(t)}</a>', html.escape)
 
 
 def _data_uri(path: Path, fallback: str) -> str:

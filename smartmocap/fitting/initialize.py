@@ -29,7 +29,7 @@ from smartmocap.fitting.mvg import relative_cameras, structure_spread
 from smartmocap.fitting.state import State
 from smartmocap.regressor.estimates import ViewEstimate
 from smartmocap.regressor.infer import regress_sequence
-from smartmocap.regressor.train import load_regressor
+from smartmocap.regressor.model import load_regressor
 
 HOLD_STAGES = ("chunks", "stitched", "final")
 """The stages ``init.mvg_hold`` can apply to (``init.mvg_hold_stages``)."""

@@ -24,7 +24,7 @@ from smartmocap.errors import InputError
 from smartmocap.priors.tasks import TASKS, make_task
 from smartmocap.priors.train_config import TrainConfig
 from smartmocap.train.checkpoint import Checkpointable
-from smartmocap.train.loop import LoopConfig, start_run, train_loop
+from smartmocap.train.loop import start_run, train_loop
 from smartmocap.train.task import TrainTask
 
 __all__ = ["build_datasets", "build_model", "train_prior"]
@@ -67,7 +67,7 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
     """
     cfg.validate()
     task_cls = TASKS[cfg.prior]
-    run = start_run(LoopConfig.from_run_config(cfg), task_cls, resume, overwrite)
+    run = start_run(cfg, task_cls, resume, overwrite)
 
     # data (all input checks happen here, before any training work)
     if datasets is None:
@@ -78,4 +78,4 @@ def train_prior(cfg: TrainConfig, resume: str | Path | None = None, overwrite: b
         if stats is None and run.ckpt is None:
             stats = task_cls.data_stats(train_set)
     task: TrainTask[Any] = make_task(cfg, stats=stats, rest_joints=rest_joints)
-    return train_loop(run, task, train_set, val_set, cfg, data_source=", ".join(cfg.data) or None)
+    return train_loop(run, task, train_set, val_set, data_source=", ".join(cfg.data) or None)

@@ -1,8 +1,8 @@
 """The configuration of a prior training (``configs/prior/*.yaml``): :class:`TrainConfig`.
 
 Its keys are the YAML keys of the configs and the ``config`` stored in the checkpoints; the
-loop's own fields among them (epochs, batch size, learning rate schedule, device, ...) are read
-by :meth:`smartmocap.train.loop.LoopConfig.from_run_config`.
+loop's own fields among them (epochs, batch size, learning rate schedule, device, ...) are
+inherited from :class:`smartmocap.train.loop.LoopConfig`, so the config is the loop's config.
 """
 
 from __future__ import annotations
@@ -15,22 +15,27 @@ from typing import Any, Literal
 
 from smartmocap import config
 from smartmocap.errors import InputError
+from smartmocap.train.loop import LoopConfig
 
 PRIORS: tuple[str, ...] = ("motion", "pose")
 """The values of ``TrainConfig.prior`` (``smartmocap.priors.tasks.TASKS`` has a task for each)."""
 
 
 @dataclass
-class TrainConfig:
-    """Everything a prior training run needs; ``configs/prior/*.yaml`` set these keys."""
+class TrainConfig(LoopConfig):
+    """Everything a prior training run needs; ``configs/prior/*.yaml`` set these keys.
 
+    The loop's fields (:class:`~smartmocap.train.loop.LoopConfig`: ``out``, ``epochs``, ``lr``,
+    ..., ``progress``) come first, with the loop's defaults except ``out``; the paper's values
+    are these defaults: ``batch_size`` 30, ``lr`` 3e-5, ``lr_schedule`` ``"constant"``,
+    ``val_every`` 10."""
+
+    out: str = "runs/prior"  # a loop field (documented there) with this config's default
     prior: Literal["motion", "pose"] = "motion"
     """Which prior: ``"motion"`` (motion VAE over 25-frame windows) or ``"pose"`` (VPoser-style)."""
     data: list[str] = field(default_factory=list)
     """Folder(s) of processed AMASS-layout clips (``*.npz``, searched recursively); one folder
     may be given as a string."""
-    out: str = "runs/prior"
-    """Run directory for checkpoints, log, plot and the resolved config."""
     body_model: str = "standin"
     """Body model for joint positions (``"standin"`` or a SMPL/SMPL+H file); mean shape is used."""
     width: int = 1024
@@ -73,26 +78,6 @@ class TrainConfig:
     speed_range: list[float] | None = None
     """Augment (motion prior): play each training window at a random speed in ``[lo, hi]``
     (log-uniform; data/windows.py); ``None`` keeps the clips' own speed."""
-    epochs: int = 100
-    """Number of epochs (one epoch = every training item once)."""
-    batch_size: int = 30
-    """Items per optimizer step and process (paper: 30)."""
-    lr: float = 3e-5
-    """Peak AdamW learning rate (paper: 3e-5)."""
-    min_lr: float = 3e-6
-    """Final learning rate of the cosine schedule."""
-    lr_schedule: Literal["constant", "cosine"] = "constant"
-    """``"constant"`` (paper) or ``"cosine"`` (linear warmup, cosine decay to ``min_lr``)."""
-    warmup_steps: int = 0
-    """Linear warmup steps (both schedules)."""
-    weight_decay: float = 0.01
-    """AdamW weight decay."""
-    beta1: float = 0.9
-    """AdamW beta1."""
-    beta2: float = 0.999
-    """AdamW beta2."""
-    grad_clip: float = 0.0
-    """Clip the gradient norm to this value (0: no clipping)."""
     rec_weight: float = 5.0
     """Motion VAE: weight of the reconstruction MSE (paper: 5)."""
     kl_max: float = 1.0
@@ -107,25 +92,6 @@ class TrainConfig:
     """Pose VAE: weight of the joint-position reconstruction term (m^2)."""
     pose_w_kl: float = 0.005
     """Pose VAE: weight of the KL term (VPoser v2: 0.005)."""
-    val_every: int = 10
-    """Validate every this many epochs (and after the last one; paper: 10)."""
-    log_every: int = 50
-    """Steps between the host syncs of the loop: the NaN/inf check of the losses and the
-    progress bar's running loss (also at the end of every epoch)."""
-    device: str = "cpu"
-    """``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (under torchrun: each rank's LOCAL_RANK GPU)."""
-    num_threads: int = 2
-    """torch CPU threads (0: leave torch's default)."""
-    num_workers: int = 0
-    """DataLoader worker processes."""
-    seed: int = 0
-    """Seed of shuffling, window sampling and reparametrization noise."""
-    max_steps: int = 0
-    """Stop after this many optimizer steps in total (0: no limit; for smoke tests)."""
-    export_dtype: Literal["float32", "float16"] = "float32"
-    """Dtype of the weights in the exported ``weights.pt`` (``"float32"`` or ``"float16"``)."""
-    progress: bool = True
-    """Show a tqdm progress bar (rank 0)."""
 
     def validate(self, source: str | Path | None = None) -> None:
         """Raise :class:`InputError` on impossible values (naming the config field)."""

@@ -25,22 +25,37 @@ from smartmocap.body.model import load_body_model
 from smartmocap.data.clips import find_clips, oversample
 from smartmocap.data.windows import assign_splits
 from smartmocap.errors import InputError
-from smartmocap.regressor.model import RegressorNetConfig, load_regressor
+from smartmocap.regressor.model import RegressorNetConfig
 from smartmocap.regressor.synthesis import ViewSamplerConfig
 from smartmocap.regressor.task import LossWeights, RegressorTask
 from smartmocap.train.loop import LoopConfig, start_run, train_loop
 
-__all__ = ["RegressorTrainConfig", "build_task_and_data", "load_config", "load_regressor", "train_regressor"]
+__all__ = ["RegressorTrainConfig", "build_task_and_data", "load_config", "train_regressor"]
 
 
 @dataclass
-class RegressorTrainConfig:
-    """Everything a regressor training run needs; ``configs/regressor/*.yaml`` set these keys."""
+class RegressorTrainConfig(LoopConfig):
+    """Everything a regressor training run needs; ``configs/regressor/*.yaml`` set these keys.
+
+    The loop's fields (:class:`~smartmocap.train.loop.LoopConfig`: ``out``, ``epochs``, ``lr``,
+    ..., ``progress``) come first; those redeclared here take the regressor's defaults. The views
+    are rendered on the CPU in the main process whatever the ``device`` (the ``num_workers``
+    DataLoader workers only slice windows); ``seed`` also draws the window starts and views."""
+
+    # loop fields (documented there) with the regressor's defaults
+    out: str = "runs/regressor"
+    epochs: int = 20
+    batch_size: int = 64
+    lr: float = 1e-3
+    min_lr: float = 2e-5
+    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    warmup_steps: int = 200
+    grad_clip: float = 1.0
+    val_every: int = 2
+    export_dtype: Literal["float32", "float16"] = "float16"
 
     data: list[str] = field(default_factory=list)
     """Folder(s) of processed AMASS-layout clips (``*.npz``, searched recursively)."""
-    out: str = "runs/regressor"
-    """Run directory for checkpoints, log, plot and the resolved config."""
     body_model: str = "standin"
     """Body model the views are made with and the loss poses (``"standin"`` or a SMPL file)."""
     net: RegressorNetConfig = field(default_factory=RegressorNetConfig)
@@ -67,44 +82,6 @@ class RegressorTrainConfig:
     """Random windows per training clip and epoch."""
     val_windows_per_clip: int = 2
     """Fixed windows (each with one fixed random view) per validation clip."""
-    epochs: int = 20
-    """Number of epochs."""
-    batch_size: int = 64
-    """Windows per step and process."""
-    lr: float = 1e-3
-    """Peak AdamW learning rate."""
-    min_lr: float = 2e-5
-    """Final learning rate of the cosine schedule."""
-    lr_schedule: Literal["constant", "cosine"] = "cosine"
-    """``"constant"`` or ``"cosine"`` (linear warmup, cosine decay to ``min_lr``)."""
-    warmup_steps: int = 200
-    """Linear warmup steps."""
-    weight_decay: float = 0.01
-    """AdamW weight decay."""
-    beta1: float = 0.9
-    """AdamW beta1."""
-    beta2: float = 0.999
-    """AdamW beta2."""
-    grad_clip: float = 1.0
-    """Clip the gradient norm to this value (0: no clipping)."""
-    val_every: int = 2
-    """Validate every this many epochs (and after the last one)."""
-    log_every: int = 50
-    """Steps between the loop's host syncs (NaN/inf check, progress bar)."""
-    device: str = "cpu"
-    """``"cpu"``, ``"cuda"`` or ``"cuda:N"``. The views are rendered on the CPU."""
-    num_threads: int = 2
-    """torch CPU threads (0: leave torch's default)."""
-    num_workers: int = 0
-    """DataLoader worker processes (they only slice windows; rendering runs in the main process)."""
-    seed: int = 0
-    """Seed of shuffling, window starts, views and initialization."""
-    max_steps: int = 0
-    """Stop after this many optimizer steps in total (0: no limit)."""
-    export_dtype: Literal["float32", "float16"] = "float16"
-    """Dtype of the weights in the exported ``weights.pt``."""
-    progress: bool = True
-    """Show a tqdm progress bar."""
 
     def validate(self, source: str | Path | None = None) -> None:
         """Raise :class:`InputError` on impossible values (naming the config field)."""
@@ -169,5 +146,5 @@ def train_regressor(cfg: RegressorTrainConfig, resume: str | Path | None = None,
     if cfg.num_threads > 0:
         torch.set_num_threads(cfg.num_threads)
     task, train, val = task_and_data if task_and_data is not None else build_task_and_data(cfg)
-    run = start_run(LoopConfig.from_run_config(cfg), RegressorTask, resume, overwrite)
-    return train_loop(run, task, train, val, cfg, data_source=", ".join(cfg.data) or None)
+    run = start_run(cfg, RegressorTask, resume, overwrite)
+    return train_loop(run, task, train, val, data_source=", ".join(cfg.data) or None)

@@ -1,14 +1,14 @@
 """The training loop of the priors and the keypoint regressor: one flat loop.
 
 What differs between the trainings (model, batch loss, validation metrics and their names) is a
-task object (:class:`~smartmocap.train.task.TrainTask`); the loop's own settings are a
-:class:`LoopConfig`, taken from the run's config (:meth:`LoopConfig.from_run_config`: the
-priors' ``TrainConfig`` and the regressor's ``RegressorTrainConfig`` declare these fields under
-the same keys). A training is two calls, with its data and task built in between::
+task object (:class:`~smartmocap.train.task.TrainTask`); the loop's own settings are the fields
+of :class:`LoopConfig`, which the run's config derives from (the priors' ``TrainConfig``, the
+regressor's ``RegressorTrainConfig``: the loop's fields are YAML keys of theirs), so the run's
+config is the loop's config. A training is two calls, with its data and task built in between::
 
-    run = start_run(LoopConfig.from_run_config(cfg), MotionTask, resume, overwrite)  # the checks
-    train_set, val_set = ...                                                          # the data
-    return train_loop(run, MotionTask(cfg, stats), train_set, val_set, cfg)           # the loop
+    run = start_run(cfg, MotionTask, resume, overwrite)                   # the checks
+    train_set, val_set = ...                                              # the data
+    return train_loop(run, MotionTask(cfg, stats), train_set, val_set)    # the loop
 
 Single process on CPU or one GPU (``device``), or DistributedDataParallel when launched by
 ``torchrun`` (``WORLD_SIZE > 1``): each process takes ``LOCAL_RANK``'s GPU (NCCL) or the CPU
@@ -40,7 +40,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -59,8 +59,8 @@ __all__ = ["LoopConfig", "NonFiniteLossError", "Run", "evaluate", "learning_rate
 
 @dataclass
 class LoopConfig:
-    """The loop's own settings. A run's config declares the same fields (YAML keys) with its
-    defaults; :meth:`from_run_config` takes them from it."""
+    """The loop's own settings. A run's config derives from it (its fields are YAML keys of the
+    run's config) and redeclares a field where its default differs."""
 
     out: str = "runs/train"
     """Run directory for checkpoints, log, plot and the resolved config."""
@@ -96,20 +96,14 @@ class LoopConfig:
     num_workers: int = 0
     """DataLoader worker processes."""
     seed: int = 0
-    """Seed of shuffling, initialization and the per-step generator (reparametrization noise,
-    random views)."""
+    """Seed of shuffling, window sampling, initialization and the per-step generator
+    (reparametrization noise, random views)."""
     max_steps: int = 0
     """Stop after this many optimizer steps in total (0: no limit; for smoke tests)."""
     export_dtype: Literal["float32", "float16"] = "float32"
     """Dtype of the weights in the exported ``weights.pt`` (``"float32"`` or ``"float16"``)."""
     progress: bool = True
     """Show a tqdm progress bar (rank 0)."""
-
-    @classmethod
-    def from_run_config(cls, run_config: Any) -> LoopConfig:
-        """The loop's fields of a run config that declares them all under the same names
-        (``TrainConfig``, ``RegressorTrainConfig``)."""
-        return cls(**{f.name: getattr(run_config, f.name) for f in fields(cls)})
 
 
 class NonFiniteLossError(RuntimeError):
@@ -129,7 +123,8 @@ class Run:
     """A started run (:func:`start_run`): where it runs, where it writes, what it resumes."""
 
     cfg: LoopConfig
-    """The loop's settings."""
+    """The run's config (a :class:`LoopConfig` subclass): its loop fields drive the loop; the
+    whole config is written to ``config.yaml`` and stored in the checkpoints."""
     world: int
     """Processes (``WORLD_SIZE``; 1 without torchrun)."""
     rank: int
@@ -242,10 +237,11 @@ def _stop_nonfinite(window: _StepWindow, first: int | None, epoch: int, rank: in
 
 def start_run(cfg: LoopConfig, task_cls: type[TrainTask[Any]], resume: str | Path | None = None,
               overwrite: bool = False) -> Run:
-    """The checks and set-up before a run's data is built: the process layout (torchrun's
-    ``WORLD_SIZE``, ``RANK``, ``LOCAL_RANK``), the device, torch's CPU threads, the checkpoint
-    ``resume`` (it must hold a ``task_cls.model_class``) and the run directory (rank 0 creates
-    it; an earlier run in it needs ``overwrite`` unless resuming)."""
+    """The checks and set-up before a run's data is built (``cfg``: the run's config, e.g. a
+    ``TrainConfig``): the process layout (torchrun's ``WORLD_SIZE``, ``RANK``, ``LOCAL_RANK``),
+    the device, torch's CPU threads, the checkpoint ``resume`` (it must hold a
+    ``task_cls.model_class``) and the run directory (rank 0 creates it; an earlier run in it
+    needs ``overwrite`` unless resuming)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     distributed = world > 1
     rank = int(os.environ.get("RANK", "0")) if distributed else 0
@@ -264,14 +260,14 @@ def start_run(cfg: LoopConfig, task_cls: type[TrainTask[Any]], resume: str | Pat
     return Run(cfg, world, rank, device, run_dir, resume, ckpt, what)
 
 
-def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: Dataset | None, run_config: Any,
+def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: Dataset | None,
                data_source: str | None = None) -> Path:
     """Train the task's model on ``train_set`` (validating on ``val_set``); returns the run directory.
 
     ``run``: from :func:`start_run` (resuming: the model, optimizer, epoch and step of its
-    checkpoint); ``run_config``: the run's whole config dataclass, written to ``config.yaml`` and
-    stored in the checkpoints; ``data_source``: the data folder(s), for the message when the
-    training set is smaller than one batch.
+    checkpoint; ``run.cfg``, the run's whole config, is written to ``config.yaml`` and stored in
+    the checkpoints); ``data_source``: the data folder(s), for the message when the training set
+    is smaller than one batch.
     """
     cfg, world, rank, device, run_dir, ckpt = run.cfg, run.world, run.rank, run.device, run.run_dir, run.ckpt
     distributed = run.distributed
@@ -318,11 +314,11 @@ def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: D
 
     log_csv, columns = run_dir / "log.csv", ["epoch", "step", "lr", "w_kl", "train_loss"]
     columns += [f"train_{t}" for t in task.terms] + list(task.metric_names) + ["epoch_time_s"]
-    resolved = config.to_dict(run_config)
+    resolved = config.to_dict(cfg)
     if rank == 0:
         meta = {"world_size": world, "resumed_from": str(run.resume) if run.resume else None,
                 "steps_per_epoch": steps_per_epoch, "torch": str(torch.__version__)}
-        config.dump(run_config, run_dir / "config.yaml", extra={"_run": meta})
+        config.dump(cfg, run_dir / "config.yaml", extra={"_run": meta})
 
     pbar = None
     if rank == 0 and cfg.progress:
