@@ -260,22 +260,12 @@ def start_run(cfg: LoopConfig, task_cls: type[TrainTask[Any]], resume: str | Pat
     return Run(cfg, world, rank, device, run_dir, resume, ckpt, what)
 
 
-def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: Dataset | None,
-               data_source: str | None = None) -> Path:
-    """Train the task's model on ``train_set`` (validating on ``val_set``); returns the run directory.
-
-    ``run``: from :func:`start_run` (resuming: the model, optimizer, epoch and step of its
-    checkpoint; ``run.cfg``, the run's whole config, is written to ``config.yaml`` and stored in
-    the checkpoints); ``data_source``: the data folder(s), for the message when the training set
-    is smaller than one batch.
-    """
-    cfg, world, rank, device, run_dir, ckpt = run.cfg, run.world, run.rank, run.device, run.run_dir, run.ckpt
-    distributed = run.distributed
-    if len(train_set) < cfg.batch_size * world:
-        raise InputError(data_source, f"{len(train_set)} training items are fewer than one batch "
-                         f"(batch_size {cfg.batch_size} x {world} processes)")
-
-    task = task.to(device)
+def _model_and_optimizer(run: Run, task: TrainTask[ModelT]
+                         ) -> tuple[nn.Module, nn.Module, torch.optim.Optimizer, tuple[int, int, float]]:
+    """The task's model (seeded, or the resumed checkpoint's weights) on the run's device, its AdamW
+    optimizer and its DDP wrapper (the model itself in one process): ``(model, ddp_model,
+    optimizer, (start_epoch, step, best_val))``."""
+    cfg, device, ckpt = run.cfg, run.device, run.ckpt
     with torch.random.fork_rng(devices=[]):  # seeded initialization, global RNG untouched
         torch.manual_seed(cfg.seed)
         model = task.build_model()
@@ -292,7 +282,7 @@ def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: D
     if ckpt is not None and ckpt.get("optimizer_state") is not None:
         optimizer.load_state_dict(ckpt["optimizer_state"])
 
-    if distributed:
+    if run.distributed:
         backend = "nccl" if device.type == "cuda" else "gloo"
         if not torch.distributed.is_initialized():
             torch.distributed.init_process_group(backend)
@@ -300,7 +290,14 @@ def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: D
             model, device_ids=[device.index] if device.type == "cuda" else None)
     else:
         ddp_model = model
+    return model, ddp_model, optimizer, (start_epoch, step, best_val)
 
+
+def _loaders(run: Run, train_set: Dataset, val_set: Dataset | None
+             ) -> tuple[DistributedSampler, DataLoader, DataLoader | None]:
+    """The training set's sampler (sharded over the processes, reshuffled per epoch) and loader,
+    and the validation loader (None without validation items)."""
+    cfg, world, rank, device = run.cfg, run.world, run.rank, run.device
     sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=cfg.seed, drop_last=True)
     loader = DataLoader(train_set, batch_size=cfg.batch_size, sampler=sampler, drop_last=True,
                         num_workers=cfg.num_workers, pin_memory=device.type == "cuda")
@@ -309,6 +306,71 @@ def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: D
         val_sampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False)
         val_loader = DataLoader(val_set, batch_size=max(cfg.batch_size, 256), sampler=val_sampler,
                                 num_workers=cfg.num_workers)
+    return sampler, loader, val_loader
+
+
+@dataclass
+class _EpochRecord:
+    """What one epoch of :func:`train_loop` leaves to log and checkpoint."""
+
+    epoch: int
+    done_epochs: int
+    step: int
+    lr: float
+    w_kl: float
+    means: list[float]
+    """(1 + terms,) the epoch's mean loss, then its terms."""
+    seconds: float
+    val_metrics: dict[str, float]
+    metrics: dict[str, float]
+    """The last validation metrics (stored in the checkpoint)."""
+    last: bool
+    no_validation: bool
+
+
+def _record_epoch(run: Run, task: TrainTask[ModelT], model: nn.Module, optimizer: torch.optim.Optimizer,
+                  log_csv: Path, columns: list[str], resolved: dict, pbar, rec: _EpochRecord, best_val: float) -> float:
+    """Rank 0's end of an epoch: a ``log.csv`` row, ``last.pt`` (and ``best.pt`` when the first
+    validation metric improved, or at the end without validation), the plot; returns ``best_val``."""
+    epoch, step, lr, w_kl, means, val_metrics = rec.epoch, rec.step, rec.lr, rec.w_kl, rec.means, rec.val_metrics
+    run_dir = run.run_dir
+    row = {"epoch": epoch + 1, "step": step, "lr": f"{lr:.3g}", "w_kl": f"{w_kl:.4g}",
+           "train_loss": f"{means[0]:.6g}", "epoch_time_s": f"{rec.seconds:.1f}"}
+    row.update({f"train_{t}": f"{m:.6g}" for t, m in zip(task.terms, means[1:])})
+    row.update({k: f"{v:.5g}" for k, v in val_metrics.items()})
+    append_log(log_csv, columns, row)
+    key = task.metric_names[0]
+    improved = key in val_metrics and val_metrics[key] < best_val
+    if improved:
+        best_val = val_metrics[key]
+    ck = make_checkpoint(model, optimizer, resolved, rec.done_epochs, step, best_val, rec.metrics)
+    save_checkpoint(run_dir / "last.pt", ck)
+    if improved or (rec.no_validation and rec.last):
+        save_checkpoint(run_dir / "best.pt", ck)
+    plot_log(log_csv, run_dir / "loss.png")
+    if pbar is not None and val_metrics:
+        pbar.write(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.3f}" for k, v in val_metrics.items()))
+    return best_val
+
+
+def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: Dataset | None,
+               data_source: str | None = None) -> Path:
+    """Train the task's model on ``train_set`` (validating on ``val_set``); returns the run directory.
+
+    ``run``: from :func:`start_run` (resuming: the model, optimizer, epoch and step of its
+    checkpoint; ``run.cfg``, the run's whole config, is written to ``config.yaml`` and stored in
+    the checkpoints); ``data_source``: the data folder(s), for the message when the training set
+    is smaller than one batch.
+    """
+    cfg, world, rank, device, run_dir = run.cfg, run.world, run.rank, run.device, run.run_dir
+    distributed = run.distributed
+    if len(train_set) < cfg.batch_size * world:
+        raise InputError(data_source, f"{len(train_set)} training items are fewer than one batch "
+                         f"(batch_size {cfg.batch_size} x {world} processes)")
+
+    task = task.to(device)
+    model, ddp_model, optimizer, (start_epoch, step, best_val) = _model_and_optimizer(run, task)
+    sampler, loader, val_loader = _loaders(run, train_set, val_set)
     steps_per_epoch = len(loader)
     total_steps = cfg.epochs * steps_per_epoch
 
@@ -383,22 +445,9 @@ def train_loop(run: Run, task: TrainTask[ModelT], train_set: Dataset, val_set: D
                 val_metrics = evaluate(task, model, val_loader, device)
                 metrics = val_metrics
             if rank == 0:
-                row = {"epoch": epoch + 1, "step": step, "lr": f"{lr:.3g}", "w_kl": f"{w_kl:.4g}",
-                       "train_loss": f"{means[0]:.6g}", "epoch_time_s": f"{time.time() - t0:.1f}"}
-                row.update({f"train_{t}": f"{m:.6g}" for t, m in zip(task.terms, means[1:])})
-                row.update({k: f"{v:.5g}" for k, v in val_metrics.items()})
-                append_log(log_csv, columns, row)
-                key = task.metric_names[0]
-                improved = key in val_metrics and val_metrics[key] < best_val
-                if improved:
-                    best_val = val_metrics[key]
-                ck = make_checkpoint(model, optimizer, resolved, done_epochs, step, best_val, metrics)
-                save_checkpoint(run_dir / "last.pt", ck)
-                if improved or (val_loader is None and last):
-                    save_checkpoint(run_dir / "best.pt", ck)
-                plot_log(log_csv, run_dir / "loss.png")
-                if pbar is not None and val_metrics:
-                    pbar.write(f"epoch {epoch + 1}: " + ", ".join(f"{k} {v:.3f}" for k, v in val_metrics.items()))
+                best_val = _record_epoch(run, task, model, optimizer, log_csv, columns, resolved, pbar,
+                                         _EpochRecord(epoch, done_epochs, step, lr, w_kl, means, time.time() - t0,
+                                                      val_metrics, metrics, last, val_loader is None), best_val)
             if last:
                 break
         if rank == 0:
