@@ -224,10 +224,26 @@ def main(argv=None) -> int:
     report["targets"] = {"MCOE_rad < 0.1": report["cameras_aligned_by_joints"]["MCOE_rad"] < 0.1,
                          "MCPE_cm < 30": report["cameras_aligned_by_joints"]["MCPE_cm"] < 30,
                          "joints_cm < 8": report["joints_vs_triangulation_cm"]["mean"] < 8}
+    # per keypoint: the fit's reprojection residual against the detections' own calibrated triangulation
+    pred, obs = np.asarray(r["kp2d_pred"], np.float64), np.asarray(r["kp2d_obs"], np.float64)
+    fit_res = np.linalg.norm(pred - obs[..., :2], axis=-1)
+    fit_res[~(obs[..., 2] >= a.min_conf) | ~np.isfinite(fit_res)] = np.nan
+    tri_res = res[:, [rows[i] for i in keep]]
+    ratios = {}
+    for k, n in enumerate(names):
+        f, t_ = fit_res[:, keep, k], tri_res[..., k]
+        if np.isfinite(f).any() and np.isfinite(t_).any():
+            ratios[n] = {"fit_px": round(float(np.nanmedian(f)), 2), "triangulation_px": round(float(np.nanmedian(t_)), 2),
+                         "ratio": round(float(np.nanmedian(f) / max(np.nanmedian(t_), 1e-6)), 3)}
+    report["keypoint_residuals"] = ratios
+    report["keypoint_residual_ratio_max"] = max(v["ratio"] for v in ratios.values())
     report["detect_plus_fit_wall_s"] = round(report["detect"]["wall_s"] + report["fit_wall_s"], 1)
     report["overlay"] = str(overlay_pictures(Path(out), a.work, a.overlay_frame, seq.camera_names))
     (a.work / "report.json").write_text(json.dumps(report, indent=2))
-    print(json.dumps({k: report[k] for k in ("cameras_aligned_by_joints", "joints_vs_triangulation_cm", "targets")}, indent=2))
+    print(json.dumps({k: report[k] for k in ("cameras_aligned_by_joints", "joints_vs_triangulation_cm", "targets",
+                                             "keypoint_residual_ratio_max")}, indent=2))
+    print("per keypoint (fit px / triangulation px = ratio):", ", ".join(
+        f"{n} {v['fit_px']:.0f}/{v['triangulation_px']:.0f}={v['ratio']:.2f}" for n, v in ratios.items()))
     print(f"wrote {a.work / 'report.json'}")
     return 0
 

@@ -129,6 +129,23 @@ def test_amass_export_loads_and_matches(scene, gt, body_model, tmp_path, layout,
     assert np.abs(joints - gt["joints"]).max() < 1e-3
 
 
+def test_amass_export_takes_the_fits_own_contacts(scene, gt, tmp_path):
+    """A result with ``contacts`` (a fit's own labels) is exported with exactly those."""
+    import shutil
+
+    from smartmocap.data.amass import read_amass
+    from smartmocap.io.results import save_result
+
+    res_dir = tmp_path / "fit"
+    shutil.copytree(scene, res_dir)
+    labels = np.zeros((FRAMES, 4), bool)
+    labels[::3, 1] = True  # a pattern HuMoR's rule on the joints would not give
+    save_result(res_dir / "gt.npz", {**gt, "contacts": labels}, overwrite=True)
+    out = tmp_path / "clip.npz"
+    _export(res_dir, "amass", out)
+    np.testing.assert_array_equal(read_amass(out).extra["contacts"], labels)
+
+
 # ---------------------------------------------------------------------------------------------
 # OBJ / PLY
 # ---------------------------------------------------------------------------------------------

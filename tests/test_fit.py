@@ -57,6 +57,20 @@ def test_tiny_three_camera_fit_recovers_the_cameras(ring3, ring3_fit):
     assert e["w_mpjpe_cm"] < init["w_mpjpe_cm"]  # the optimization improves on its initialization
 
 
+def test_result_stands_on_its_ground_with_contacts(ring3, ring3_fit):
+    """The result's world is levelled on its planted feet: contacts written, planted soles at z ~ 0."""
+    from smartmocap.body.model import load_body_model
+    from smartmocap.data.amass import sole_heights
+
+    res = load_result(ring3_fit / "result.npz")
+    c = res["contacts"]
+    assert c.shape == (res["joints"].shape[0], 4) and c.dtype == bool and c.any()
+    h = sole_heights(load_body_model("standin"), res["betas"], res["global_orient"], res["body_pose"], res["transl"])
+    assert abs(float(np.median(h[c]))) < 0.01  # planted soles on z = 0
+    ground = json.loads((ring3_fit / "summary.json").read_text())["ground"]
+    assert ground["contact_runs"] >= 2 and ground["tilt_deg"] is not None
+
+
 def test_outputs_and_static_cameras(ring3_fit):
     stages = sorted(p.name for p in (ring3_fit / "stages").glob("*.npz"))
     assert stages[0] == "0_init.npz" and stages[1] == "1_chunks.npz" and stages[-1].endswith("_final.npz")

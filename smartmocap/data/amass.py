@@ -147,6 +147,56 @@ def sole_offset(body_model: Any, betas: Tensor | None = None) -> float:
     return float((out.joints[..., list(TOE_JOINTS), 1].mean() - up.min()).item())
 
 
+SOLE_BAND_M = 0.015
+"""Vertices within this height (m) of the lowest one in the rest pose make the soles (:func:`sole_vertices`)."""
+
+
+def sole_vertices(body_model: Any, band: float = SOLE_BAND_M) -> tuple[np.ndarray, np.ndarray]:
+    """The soles of the body model: ``(ids (S,), group (S,))``, the vertices within ``band`` of the
+    lowest one in the rest pose at the mean shape, each assigned to the nearest
+    :data:`CONTACT_JOINTS` joint on the ground plane (0 left ankle: the heel, 1 left toe, 2 right
+    ankle, 3 right toe). A planted heel or toe has its lowest sole vertex on the ground."""
+    dtype = body_model.v_template.dtype
+    eye = torch.eye(3, dtype=dtype)
+    with torch.no_grad():
+        out = body_model(torch.zeros(body_model.num_betas, dtype=dtype), eye,
+                         eye.expand(NUM_BODY_JOINTS - 1, 3, 3), torch.zeros(3, dtype=dtype), return_vertices=True)
+    v, j = out.vertices.double().numpy(), out.joints[list(CONTACT_INDEX)].double().numpy()  # Y-up body frame
+    ids = np.flatnonzero(v[:, 1] <= v[:, 1].min() + band)
+    d = np.linalg.norm(v[ids][:, None, [0, 2]] - j[None, :, [0, 2]], axis=-1)  # (S, 4) distance on the ground
+    return ids.astype(np.int64), d.argmin(1).astype(np.int64)
+
+
+def sole_points(soles_w: Tensor, group: Tensor | np.ndarray) -> Tensor:
+    """The lowest sole vertex of each contact group: ``soles_w (..., S, 3)`` world points (Z up) of
+    :func:`sole_vertices`'s ids, ``group (S,)`` -> ``(..., 4, 3)`` (the point itself; its z is the
+    foot's height above z = 0, its gradient flows to that vertex)."""
+    g = torch.as_tensor(np.asarray(group), dtype=torch.long, device=soles_w.device)
+    z = soles_w[..., 2]
+    out = []
+    for k in range(len(CONTACT_INDEX)):
+        zk = torch.where(g == k, z, torch.full_like(z, float("inf")))
+        i = zk.argmin(-1, keepdim=True)  # (..., 1)
+        out.append(torch.gather(soles_w, -2, i[..., None].expand(i.shape + (3,))))
+    return torch.cat(out, -2)
+
+
+def sole_heights(body_model: Any, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,
+                 transl: np.ndarray) -> np.ndarray:
+    """Height above z = 0 (m) of each contact group's lowest sole vertex (:func:`sole_vertices`) in
+    every frame of a motion: ``betas (10,)``, axis-angle ``global_orient (T, 3)``, ``body_pose
+    (T, 63)``, ``transl (T, 3)`` -> ``(T, 4)`` (left heel, left toe, right heel, right toe)."""
+    dtype = body_model.v_template.dtype
+    T = int(np.asarray(transl).shape[0])
+    ids, group = sole_vertices(body_model)
+    with torch.no_grad():
+        go = rot.axis_angle_to_matrix(torch.as_tensor(np.asarray(global_orient), dtype=dtype))
+        bp = rot.axis_angle_to_matrix(torch.as_tensor(np.asarray(body_pose), dtype=dtype).reshape(T, -1, 3))
+        _, soles, _ = body_model.joints_points_rotations(torch.as_tensor(np.asarray(betas), dtype=dtype), go, bp[:, :NUM_BODY_JOINTS - 1],
+                                                         torch.as_tensor(np.asarray(transl), dtype=dtype), ids)
+        return sole_points(soles, group)[..., 2].double().numpy()
+
+
 def joint_speeds(x: np.ndarray, fps: float) -> np.ndarray:
     """Per-frame speed (m/s) as HuMoR takes it: forward differences, the last one repeated.
 

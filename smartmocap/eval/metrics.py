@@ -80,7 +80,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from smartmocap.data.amass import CONTACT_INDEX, sole_offset
+from smartmocap.data.amass import CONTACT_INDEX, sole_heights, sole_offset
 from smartmocap.data.amass import foot_contacts as _contacts
 from smartmocap.errors import InputError
 from smartmocap.eval.world import world_alignment
@@ -278,6 +278,12 @@ def toe_rest_height(body_model, betas: np.ndarray) -> float:
     return sole_offset(body_model, torch.as_tensor(np.asarray(betas, np.float64)))
 
 
+def _sole_heights(body_model, res: Mapping[str, Any], rows=slice(None)) -> np.ndarray:
+    """``(T, 4)`` heights (m) of the lowest sole vertex under each contact joint (``data/amass.py`` ``sole_heights``)."""
+    return sole_heights(body_model, res["betas"], np.asarray(res["global_orient"])[rows],
+                        np.asarray(res["body_pose"])[rows], np.asarray(res["transl"])[rows])
+
+
 def foot_contacts(joints_w: np.ndarray, fps: float, toe_height: float, rule=None) -> np.ndarray:
     """Contact labels of the four foot joints: ``joints_w (T, >=22, 3)`` (ground z = 0), the toe
     rest height (m) -> ``(T, 4)`` bool over left ankle, left toe, right ankle, right toe (HuMoR's
@@ -300,13 +306,24 @@ def foot_skating_cm_s(joints_w: np.ndarray, fps: float, contacts: np.ndarray) ->
     return v[np.asarray(contacts, bool)]
 
 
-def motion_quality(joints_w: np.ndarray, fps: float, toe_height: float, rule=None) -> dict[str, Any]:
+def motion_quality(joints_w: np.ndarray, fps: float, toe_height: float, rule=None,
+                   contacts: np.ndarray | None = None, sole_heights: np.ndarray | None = None) -> dict[str, Any]:
     """Jitter and foot skating of one motion: ``joints_w (T, >=22, 3)`` -> ``{"jitter_m_s3",
-    "foot_skate_cm_s"}`` (:func:`mean_std` records) and ``foot_contact_fraction`` (None if T = 0)."""
+    "foot_skate_cm_s", "foot_height_in_contact_cm"}`` (:func:`mean_std` records) and
+    ``foot_contact_fraction`` (None if T = 0). ``contacts (T, 4)``: the motion's own contact labels
+    (a fit's ``contacts``; None: HuMoR's rule on the joints); ``sole_heights (T, 4)``: the height
+    of the lowest sole vertex under each contact joint (``data/amass.py`` ``sole_heights``), for
+    the height of a planted foot above the ground (None: not reported)."""
     joints = np.asarray(joints_w, np.float64)[:, :NUM_JOINTS]
-    contacts = foot_contacts(joints, fps, toe_height, rule) if joints.shape[0] else np.zeros((0, 4), bool)
+    if contacts is None:
+        contacts = foot_contacts(joints, fps, toe_height, rule) if joints.shape[0] else np.zeros((0, 4), bool)
+    contacts = np.asarray(contacts, bool)
+    height = np.zeros(0)
+    if sole_heights is not None and contacts.size:
+        height = (np.asarray(sole_heights, np.float64) * 100.0)[contacts]
     return {"jitter_m_s3": mean_std(jitter_m_s3(joints, fps)),
             "foot_skate_cm_s": mean_std(foot_skating_cm_s(joints, fps, contacts)),
+            "foot_height_in_contact_cm": mean_std(height),
             "foot_contact_fraction": float(contacts.mean()) if contacts.size else None}
 
 
@@ -427,9 +444,13 @@ def evaluate(est: Mapping[str, Any], gt: Mapping[str, Any], body_model, skip: in
         "pa_mpjpe_cm": mean_std(pa_mpjpe_cm(je, jt)),
         "scale": scale,
     }
-    overall.update(motion_quality(je, fps, toe_rest_height(body_model, est["betas"]), contact_rule))
-    truth_q = motion_quality(jt, fps, toe_rest_height(body_model, gt["betas"]), contact_rule)
+    own = np.asarray(est["contacts"], bool)[sl] if "contacts" in est else None
+    overall.update(motion_quality(je, fps, toe_rest_height(body_model, est["betas"]), contact_rule, contacts=own,
+                                  sole_heights=_sole_heights(body_model, est, sl)))
+    truth_q = motion_quality(jt, fps, toe_rest_height(body_model, gt["betas"]), contact_rule,
+                             sole_heights=_sole_heights(body_model, gt, sl))
     overall.update({"jitter_true_m_s3": truth_q["jitter_m_s3"], "foot_skate_true_cm_s": truth_q["foot_skate_cm_s"],
+                    "foot_height_in_contact_true_cm": truth_q["foot_height_in_contact_cm"],
                     "foot_contact_fraction_true": truth_q["foot_contact_fraction"]})
     fids = np.asarray(est["frame_ids"])
     return {
@@ -514,7 +535,9 @@ def evaluate_fit(est: Mapping[str, Any], kp2d_obs: np.ndarray, keypoint_names: S
         raise InputError(None, f"skip must be >= 0, got {skip}")
     joints = np.asarray(est["joints"], np.float64)[skip:]
     overall = dict(summary[-1])
-    overall.update(motion_quality(joints, float(est["fps"]), toe_rest_height(body_model, est["betas"]), contact_rule))
+    own = np.asarray(est["contacts"], bool)[skip:] if "contacts" in est else None
+    overall.update(motion_quality(joints, float(est["fps"]), toe_rest_height(body_model, est["betas"]), contact_rule,
+                                  contacts=own, sole_heights=_sole_heights(body_model, est, slice(skip, None))))
     fids = np.asarray(est["frame_ids"])
     return {
         "frames": {"total": T, "skipped": int(min(skip, T)), "evaluated": max(T - int(skip), 0),

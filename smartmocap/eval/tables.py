@@ -27,13 +27,14 @@ TRUTH_COLUMNS: list[tuple[str, str, int]] = [
     ("moe_rad", "MOE (rad)", 3), ("ra_mpjpe_cm", "RA-MPJPE (cm)", 2), ("mpvpe_cm", "MPVPE (cm)", 2),
     ("w_mpjpe_cm", "W-MPJPE (cm)", 2), ("pa_mpjpe_cm", "PA-MPJPE (cm)", 2), ("scale", "scale", 3),
     ("jitter_m_s3", "jitter (m/s^3)", 1), ("foot_skate_cm_s", "foot skate (cm/s)", 2),
+    ("foot_height_in_contact_cm", "foot height in contact (cm)", 1),
 ]
 """(key, header, decimals) of the metric columns, in the paper's order, then the peers'."""
 
 FIT_COLUMNS: list[tuple[str, str, int]] = [
     ("points", "points", 0), ("median_px", "median (px)", 2), ("mean_px", "mean (px)", 2), ("p90_px", "p90 (px)", 2),
     ("jitter_m_s3", "jitter (m/s^3)", 1), ("foot_skate_cm_s", "foot skate (cm/s)", 2),
-    ("foot_contact_fraction", "contact", 2),
+    ("foot_height_in_contact_cm", "foot height in contact (cm)", 1), ("foot_contact_fraction", "contact", 2),
 ]
 """Columns of the no-truth table."""
 
@@ -166,7 +167,8 @@ def truth_footer(ev: dict[str, Any]) -> str:
     """The line below the truth table: the truth's own jitter and foot skating."""
     o = ev["overall"]
     return (f"The truth's own jitter: {md_cell(o['jitter_true_m_s3'], 1)} m/s^3, foot skate: "
-            f"{md_cell(o['foot_skate_true_cm_s'], 2)} cm/s.")
+            f"{md_cell(o['foot_skate_true_cm_s'], 2)} cm/s, foot height in contact: "
+            f"{md_cell(o.get('foot_height_in_contact_true_cm'), 1)} cm.")
 
 
 def render_truth(ev: dict[str, Any], fmt: str) -> str:

@@ -18,8 +18,9 @@ Keys:
   spelling), float64;
 - ``surface_model_type``: ``'smplh'`` or ``'smpl'`` (the layout); ``body_model``: the kind of
   body model the betas belong to (``standin``, ``smpl``, ``smplh``), as processed clips store it;
-- ``contacts (N, 4)`` bool: foot contacts of left ankle, left toe, right ankle, right toe
-  (:func:`smartmocap.data.amass.foot_contacts`, floor at z = 0 as a result has it);
+- ``contacts (N, 4)`` bool: foot contacts of left ankle, left toe, right ankle, right toe: the
+  fit's own labels (the result's ``contacts``, from the ground the fit levelled its world on),
+  else HuMoR's rule on the joints (:func:`smartmocap.data.amass.foot_contacts`, floor at z = 0);
 - ``frame_ids (N,)``: the result's frame ids of the exported frames.
 """
 
@@ -50,7 +51,7 @@ def amass_arrays(src: ExportSource, layout: str = "smplh") -> dict[str, np.ndarr
     betas[: src.betas.size] = src.betas
     bm = src.body_model()
     sole = sole_offset(bm, torch.as_tensor(src.betas))
-    contacts = foot_contacts(src.take("joints"), src.fps, sole)
+    contacts = src.take("contacts") if "contacts" in src.result else foot_contacts(src.take("joints"), src.fps, sole)
     out = {
         "poses": poses.astype(np.float32),
         "trans": tr.astype(np.float32),

@@ -19,6 +19,7 @@ from typing import Literal
 from smartmocap import config
 from smartmocap.errors import InputError
 from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
+from smartmocap.fitting.ground import GroundConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 
 GROUPS = ("cameras", "focal", "root", "pose", "betas")
@@ -54,6 +55,9 @@ class PhaseConfig:
     """Steps over which ``tol`` is measured."""
     weights: EnergyWeights = field(default_factory=EnergyWeights)
     """Energy weights of this phase."""
+    sigma_px: float | None = None
+    """Geman-McClure scale (pixels) of this phase (None: the fit's ``sigma_px``): a wide kernel in
+    the first phases and the fit's own later is graduated non-convexity."""
 
 
 @dataclass
@@ -193,6 +197,15 @@ class FitConfig:
     """Reprojection loss: ``l2`` or Geman-McClure."""
     sigma_px: float = DEFAULT_SIGMA_PX
     """Geman-McClure scale, pixels."""
+    agreement: float = 0.0
+    """> 0: each point's Geman-McClure scale is at least this times the median residual of the
+    views that see it (three or more; ``energies.agreement_scale``): consistent evidence pulls
+    the body, one view's gross error does not. 0: ``sigma_px`` for every point."""
+    views: Literal["sum", "mean"] = "sum"
+    """E_2D and the camera smoothness terms over the cameras: ``sum`` of each camera's mean (more
+    views weigh more against the priors; the paper, eq. 4) or their ``mean``."""
+    ground: GroundConfig = field(default_factory=GroundConfig)
+    """Foot contacts, the ground plane and the world's levelling (``fitting/ground.py``)."""
     keypoint_weights: dict[str, float] = field(default_factory=dict)
     """Per-keypoint weights of the reprojection term by name (e.g. ``{left_hip: 0.5}``; others 1)."""
     chunks: StageConfig = field(default_factory=StageConfig)
@@ -227,6 +240,8 @@ class FitConfig:
             bad(f"motion_stride must be >= 1, got {self.motion_stride}")
         if self.sigma_px <= 0:
             bad(f"sigma_px must be positive, got {self.sigma_px}")
+        if not (math.isfinite(self.agreement) and self.agreement >= 0):
+            bad(f"agreement must be >= 0 (0: off), got {self.agreement}")
         if self.motion_energy not in ENERGY_KINDS:
             bad(f"motion_energy must be one of {', '.join(ENERGY_KINDS)}, got {self.motion_energy!r}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
@@ -240,6 +255,8 @@ class FitConfig:
                     bad(f"{sname} phase {p.name!r}: iters must be >= 0")
                 if p.optimizer not in ("adam", "lbfgs"):
                     bad(f"{sname} phase {p.name!r}: optimizer must be adam or lbfgs, got {p.optimizer!r}")
+                if p.sigma_px is not None and not p.sigma_px > 0:
+                    bad(f"{sname} phase {p.name!r}: sigma_px must be positive, got {p.sigma_px}")
                 if p.optimizer == "lbfgs" and not p.lr_lbfgs >= 0:
                     bad(f"{sname} phase {p.name!r}: lr_lbfgs must be >= 0, got {p.lr_lbfgs}")
         bad_stages = [st for st in self.init.mvg_hold_stages if st not in ("chunks", "stitched", "final")]

@@ -1,8 +1,12 @@
 # The project's default fitting schedule (smartmocap fit). Energies are normalized means
 # (smartmocap/fitting/energies.py: per observation, frame, window), so the weights do not depend on
-# the number of cameras or frames; they differ from the authors' numbers (configs/fit/authors.yaml)
-# by the factors listed in EnergyWeights. Chosen on development scenes of the built-in walk,
-# never on benchmark scenes.
+# the number of frames; E_2D and the camera smoothness are summed over the cameras (views: sum),
+# so more views weigh more against the priors. They differ from the authors' numbers
+# (configs/fit/authors.yaml) by the factors listed in EnergyWeights. Chosen on development scenes
+# of the built-in walk and of training clips, never on benchmark scenes. Issue 19
+# (docs/DECISIONS.md): joint acceleration in m/s^2 instead of the velocity penalty, foot-contact
+# energies on the ground the world is levelled on, and no anchored first frame (the anchor held
+# frame 0's root at its initial value: a 12-15 deg pop between frames 0 and 1).
 chunk_length: 25
 chunk_overlap: 10
 stitch_len: -1
@@ -29,11 +33,12 @@ chunks:
       iters: 100
       lr_cameras: 0.01
       lr_body: 0.01
-      weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 100.0,
-                       w_cam_orient_smooth: 100.0, w_cam_pos_smooth: 1000.0, w_ground: 10000.0, w_cam_ground: 10000.0}
+      weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 0.0, w_joint_accel: 0.1,
+                       w_cam_orient_smooth: 100.0, w_cam_pos_smooth: 1000.0, w_ground: 10000.0, w_cam_ground: 10000.0,
+                       w_contact_height: 10000.0, w_contact_slide: 100000.0}
     - name: c
       free: [cameras, root, pose, betas]
-      anchor_first_root: true
+      anchor_first_root: false
       iters: 200
       lr_cameras: 0.005
       lr_body: 0.01
@@ -42,7 +47,7 @@ stitched:
   phases:
     - name: c
       free: [cameras, root, pose, betas]
-      anchor_first_root: true
+      anchor_first_root: false
       iters: 150
       lr_cameras: 0.005
       lr_body: 0.005
@@ -51,7 +56,7 @@ final:
   phases:
     - name: c
       free: [cameras, root, pose, betas]
-      anchor_first_root: true
+      anchor_first_root: false
       iters: 200
       lr_cameras: 0.002
       lr_body: 0.003

@@ -14,10 +14,13 @@ Terms and their names in :func:`total_energy` (weights: :class:`EnergyWeights`),
 - ``"pose"``: :func:`pose_prior` of the VPoser latent (or :func:`pose_prior_from_pose`), E_z (eq. 8);
 - ``"betas"``: :func:`betas_prior`, E_beta (eq. 8);
 - ``"joint_smooth"``: :func:`joint_smoothness`, E_3DS (eq. 6);
+- ``"joint_accel"``: :func:`joint_acceleration`, the joints' acceleration in m/s^2 (not in the paper);
 - ``"cam_orient_smooth"``, ``"cam_pos_smooth"``: the two outputs of :func:`camera_smoothness`,
   E_COS and E_CPS (eq. 7);
 - ``"ground"``: :func:`ground_penetration`, E_HGP (eq. 9);
-- ``"cam_ground"``: :func:`camera_ground_penetration`, E_CGP (eq. 10).
+- ``"cam_ground"``: :func:`camera_ground_penetration`, E_CGP (eq. 10);
+- ``"contact_height"``, ``"contact_slide"``: :func:`contact_height` and :func:`contact_slide`,
+  feet in contact on the ground and not sliding (not in the paper; ``fitting/ground.py``).
 
 Where these differ from the paper's formulas and from the authors' released code
 (``robot-perception-group/SmartMocap``, ``fitting_in_vp_latent_multires.py``), the term's
@@ -59,10 +62,13 @@ TERM_WEIGHTS: dict[str, str] = {
     "pose": "w_pose",
     "betas": "w_betas",
     "joint_smooth": "w_joint_smooth",
+    "joint_accel": "w_joint_accel",
     "cam_orient_smooth": "w_cam_orient_smooth",
     "cam_pos_smooth": "w_cam_pos_smooth",
     "ground": "w_ground",
     "cam_ground": "w_cam_ground",
+    "contact_height": "w_contact_height",
+    "contact_slide": "w_contact_slide",
 }
 """Term name (the keys of :func:`total_energy`'s ``terms``) -> :class:`EnergyWeights` field."""
 TERM_NAMES: tuple[str, ...] = tuple(TERM_WEIGHTS)
@@ -72,7 +78,7 @@ TERM_NAMES: tuple[str, ...] = tuple(TERM_WEIGHTS)
 # E_2D
 # ---------------------------------------------------------------------------------------------
 def reprojection(kp2d_pred: Tensor, kp2d_obs: Tensor, conf: Tensor, keypoint_weights: Tensor | None = None,
-                 robust: str = "gm", sigma_px: float = DEFAULT_SIGMA_PX, depth: Tensor | None = None,
+                 robust: str = "gm", sigma_px: float | Tensor = DEFAULT_SIGMA_PX, depth: Tensor | None = None,
                  min_depth: float = DEFAULT_MIN_DEPTH, behind_penalty: float | None = None) -> Tensor:
     """Confidence-weighted reprojection error E_2D (pixels^2), one value per problem.
 
@@ -88,6 +94,9 @@ def reprojection(kp2d_pred: Tensor, kp2d_obs: Tensor, conf: Tensor, keypoint_wei
     ``sum w * rho / n_obs`` where ``n_obs`` counts the observations (points with ``w > 0``, finite
     ``w`` and finite detections), so copies of the data over more frames or cameras leave it
     unchanged; it is 0 when nothing is observed.
+
+    ``sigma_px`` may be a tensor broadcastable to ``conf`` (a scale per point: :func:`agreement_scale`);
+    the behind-camera penalty then defaults to the largest ``sigma_px^2``.
 
     Missing points (``w <= 0``, NaN confidence or NaN detection) contribute exactly 0, with zero
     gradient, whatever ``kp2d_pred`` and ``depth`` hold there (NaN and inf included). Points
@@ -110,7 +119,8 @@ def reprojection(kp2d_pred: Tensor, kp2d_obs: Tensor, conf: Tensor, keypoint_wei
         raise ValueError(f"keypoints must be (..., C, T, K, 2); got {tuple(kp2d_pred.shape)} and {tuple(kp2d_obs.shape)}")
     if conf.dim() < 3:
         raise ValueError(f"conf must be (..., C, T, K); got {tuple(conf.shape)}")
-    if not sigma_px > 0:
+    sigma_max = float(sigma_px.max()) if isinstance(sigma_px, Tensor) else float(sigma_px)
+    if not (sigma_max > 0 and (not isinstance(sigma_px, Tensor) or bool((sigma_px > 0).all()))):
         raise ValueError(f"sigma_px must be > 0 (got {sigma_px})")
     dtype = torch.promote_types(kp2d_pred.dtype, kp2d_obs.dtype)
     w = conf.to(dtype)
@@ -140,17 +150,40 @@ def reprojection(kp2d_pred: Tensor, kp2d_obs: Tensor, conf: Tensor, keypoint_wei
     if robust == "l2":
         rho = r2
     else:
-        s2 = float(sigma_px) ** 2
+        s2 = sigma_px.to(dtype) ** 2 if isinstance(sigma_px, Tensor) else sigma_max ** 2
         # clamp so s2 * r2 cannot overflow for enormous residuals (the value is s2 there anyway)
-        r2c = r2.clamp_max(torch.finfo(dtype).max / (4.0 * max(s2, 1.0)))
+        r2c = r2.clamp_max(torch.finfo(dtype).max / (4.0 * max(sigma_max ** 2, 1.0)))
         rho = s2 * r2c / (r2c + s2)
     if behind is not None:
-        pen = float(sigma_px) ** 2 if behind_penalty is None else float(behind_penalty)
+        pen = sigma_max ** 2 if behind_penalty is None else float(behind_penalty)
         dep_b = torch.where(behind, dep, torch.full((), min_depth, dtype=dtype, device=dep.device))
         rho = torch.where(behind, pen * (1.0 + (min_depth - dep_b)), rho)
     num = (w * rho).sum((-1, -2, -3))
     n_obs = valid.sum((-1, -2, -3)).to(dtype).clamp_min(1.0)
     return num / n_obs
+
+
+def agreement_scale(kp2d_pred: Tensor, kp2d_obs: Tensor, conf: Tensor, sigma_px: float, factor: float,
+                    min_views: int = 3, depth: Tensor | None = None) -> Tensor:
+    """Per-point Geman-McClure scale from the views' agreement: ``kp2d_pred``, ``kp2d_obs
+    (..., C, T, K, 2)``, ``conf (..., C, T, K)`` -> ``(..., 1, T, K)`` pixels (no gradient).
+
+    Where ``min_views`` or more views observe a point, its scale is ``max(sigma_px, factor *
+    median residual over those views)``; elsewhere ``sigma_px``. A point that every view sees away
+    from the body (the body is wrong, the evidence consistent) then sits in the kernel's
+    quadratic part and pulls the body, while one view's gross error, far above the median of the
+    others, still costs at most about ``sigma_px^2``.
+    """
+    with torch.no_grad():
+        r = (kp2d_pred - kp2d_obs).norm(dim=-1)
+        ok = torch.isfinite(r) & torch.isfinite(conf) & (conf > 0)
+        if depth is not None:
+            ok = ok & (depth > DEFAULT_MIN_DEPTH)
+        r = torch.where(ok, r, torch.full_like(r, float("nan")))
+        med = torch.nanmedian(r, dim=-3, keepdim=True).values
+        views = ok.sum(-3, keepdim=True)
+        scale = torch.nan_to_num(med * float(factor), nan=0.0).clamp_min(float(sigma_px))
+        return torch.where(views >= min_views, scale, torch.full_like(scale, float(sigma_px)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -248,6 +281,24 @@ def joint_smoothness(joints: Tensor, order: int = 1) -> Tensor:
     return (d * d).sum(-1).mean((-1, -2))
 
 
+def joint_acceleration(joints: Tensor, fps: float) -> Tensor:
+    """Joint acceleration in physical units: ``joints (..., T, J, 3)``, frame rate ``fps`` ->
+    ``(...)`` (m^2/s^4), the mean over the ``T - 2`` second differences and the J joints of
+    ``||(J_{t+1} - 2 J_t + J_{t-1}) fps^2||^2``; 0 when ``T <= 2``.
+
+    Not in the paper. A Gaussian prior on acceleration: against a velocity penalty (E_3DS) it
+    does not slow steady motion down, and in m/s^2 one weight means the same at any frame rate.
+    Human joints accelerate at about 9 m/s^2 RMS (Bandai-Namco training clips at 30 fps, the
+    median clip 7 m/s^2, docs/DECISIONS.md).
+    """
+    if joints.dim() < 3 or joints.shape[-1] != 3:
+        raise ValueError(f"joints must be (..., T, J, 3); got {tuple(joints.shape)}")
+    if joints.shape[-3] <= 2:
+        return joints.new_zeros(joints.shape[:-3])
+    d = torch.diff(joints, n=2, dim=-3) * float(fps) ** 2
+    return (d * d).sum(-1).mean((-1, -2))
+
+
 def camera_smoothness(R_w2c: Tensor, centers_w: Tensor, moving: Tensor | Any,
                       rotation: str = "chordal") -> tuple[Tensor, Tensor]:
     """Camera motion smoothness E_COS, E_CPS of the moving cameras.
@@ -324,6 +375,41 @@ def camera_ground_penetration(centers_w: Tensor, min_height: float = 0.0, power:
 
 
 # ---------------------------------------------------------------------------------------------
+# Foot contacts (not in the paper)
+# ---------------------------------------------------------------------------------------------
+def contact_height(heights: Tensor, contact: Tensor) -> Tensor:
+    """Planted feet down on the ground. ``heights (..., T, P)`` height above z = 0 of each contact
+    group's lowest sole vertex (``data/amass.py`` ``sole_points``), ``contact (..., T, P)`` labels
+    (bool or weights in [0, 1]) -> ``(...)`` (m^2).
+
+    Mean over the contact samples of ``relu(height)^2``: a planted heel or toe touches the ground.
+    One-sided: below the ground is :func:`ground_penetration`'s (of every sole vertex), so the two
+    hold a planted foot at z = 0 from both sides. 0 without contacts.
+    """
+    if heights.dim() < 2:
+        raise ValueError(f"heights must be (..., T, P); got {tuple(heights.shape)}")
+    w = contact.to(heights.dtype)
+    d = torch.relu(heights)
+    return (w * d * d).sum((-1, -2)) / w.sum((-1, -2)).clamp_min(1.0)
+
+
+def contact_slide(feet_w: Tensor, contact: Tensor) -> Tensor:
+    """Planted feet do not slide. ``feet_w (..., T, P, 3)``, ``contact (..., T, P)`` -> ``(...)`` (m^2).
+
+    Mean over consecutive frames where the joint is in contact in both of the squared 3D
+    displacement ``||x_{t+1} - x_t||^2`` (per frame, not per second). 0 without such pairs.
+    """
+    if feet_w.dim() < 3 or feet_w.shape[-1] != 3:
+        raise ValueError(f"feet_w must be (..., T, P, 3); got {tuple(feet_w.shape)}")
+    if feet_w.shape[-3] < 2:
+        return feet_w.new_zeros(feet_w.shape[:-3])
+    c = contact.to(feet_w.dtype)
+    both = c[..., 1:, :] * c[..., :-1, :]
+    d = feet_w[..., 1:, :, :] - feet_w[..., :-1, :, :]
+    return (both * (d * d).sum(-1)).sum((-1, -2)) / both.sum((-1, -2)).clamp_min(1.0)
+
+
+# ---------------------------------------------------------------------------------------------
 # Weights and the total
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -352,6 +438,8 @@ class EnergyWeights:
     """E_3DS (:func:`joint_smoothness`, mean over differences and joints, m^2). Authors / DESIGN:
     1, 1, 0.5 in phases a, b, c (0.1 on RICH) on a SUM over frames and joints (ours x (T-1) J,
     528 for a 25-frame chunk)."""
+    w_joint_accel: float = 0.0
+    """:func:`joint_acceleration` (m^2/s^4; not in the paper: 0 = the authors' method)."""
     w_cam_orient_smooth: float = 1.0
     """E_COS (:func:`camera_smoothness` orientation, chordal). Authors: 1 on the element mean
     (ours x 1/9)."""
@@ -362,6 +450,10 @@ class EnergyWeights:
     (``power=1``), mean over frames and joints."""
     w_cam_ground: float = 1e4
     """E_CGP (:func:`camera_ground_penetration`, squared, m^2). Authors: 1e4 on the unsquared hinge."""
+    w_contact_height: float = 0.0
+    """:func:`contact_height` (m^2; not in the paper: 0 = the authors' method)."""
+    w_contact_slide: float = 0.0
+    """:func:`contact_slide` (m^2 per frame; not in the paper)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

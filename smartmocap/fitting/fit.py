@@ -35,6 +35,7 @@ from smartmocap.errors import InputError
 from smartmocap.eval.metrics import keypoint_residuals
 from smartmocap.fitting.config import FitConfig, StageConfig
 from smartmocap.fitting.data import FitData
+from smartmocap.fitting.ground import label_state, level_state
 from smartmocap.fitting.initialize import held_static_cameras, initialize
 from smartmocap.fitting.inputs import FitInputs, load_inputs
 from smartmocap.fitting.output import sequence_result
@@ -72,21 +73,31 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
     for level, groups in enumerate(schedule.stitch_levels, 1):
         state = run.stage(1 + level, f"stitch{level}",
                           partial(_stitch_stage, state, groups, data, ctx, cfg, f"stitch{level}", hold["stitched"]))
-    # 4 final
-    state = run.stage(len(schedule.names) - 1, "final",
-                      partial(_optimize_stage, state, data, ctx, cfg.final, "final", cfg, hold["final"]))
+    # 4 final, on the level of the whole sequence's contacts
+    state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
+    state, run.summary["ground"] = level_state(state, ctx, cfg.ground)
     result = sequence_result(state, data, ctx)
+    contacts = label_state(state, ctx, cfg.ground)[0, :data.num_frames]
+    result["contacts"] = contacts.cpu().numpy()
     run.summary["residual_px"] = keypoint_residuals(result, inputs.seq.keypoint_format.names)
     rows = prior_rows(data.num_frames, ctx.frame_step) if cfg.output_rows == "prior" else None
     if rows is not None:
         result = sequence_result(state, data, ctx, rows=rows)
+        result["contacts"] = contacts[rows.round().long().clamp(0, data.num_frames - 1)].cpu().numpy()
     return run.finish(result)
 
 
 def _init_stage(cfg: FitConfig, inputs: FitInputs, device) -> StageDone:
-    """Stage 1 on the CPU data; the state moved to ``device``."""
+    """Stage 1 on the CPU data; the state moved to ``device`` and levelled on its contacts."""
     state, info = initialize(cfg, inputs.seq, inputs.data, inputs.body_model, inputs.pose_prior, inputs.motion_prior)
-    return StageDone(state.to(device), info=info)
+    state, info["ground"] = level_state(state.to(device), inputs.ctx, cfg.ground)  # inputs.ctx is on the device
+    return StageDone(state, info=info)
+
+
+def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig, hold: str) -> StageDone:
+    """The whole sequence levelled on its contacts, then optimized (``cfg.final``)."""
+    state, _ = level_state(state, ctx, cfg.ground)
+    return _optimize_stage(state, data, ctx, cfg.final, "final", cfg, hold)
 
 
 def _optimize_stage(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,

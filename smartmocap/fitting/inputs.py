@@ -65,5 +65,6 @@ def load_inputs(cfg: FitConfig) -> FitInputs:
     motion_prior, pose_prior = load_priors(cfg, "cpu")
     ctx = make_context(body_model, seq.keypoint_format, motion_prior, pose_prior, cfg.keypoint_weights,
                        robust=cfg.robust, sigma_px=cfg.sigma_px, motion_energy=cfg.motion_energy,
-                       motion_stride=cfg.motion_stride, frame_step=prior_frame_step(data.fps))
+                       motion_stride=cfg.motion_stride, frame_step=prior_frame_step(data.fps),
+                       fps=float(data.fps), views=cfg.views, agreement=cfg.agreement)
     return FitInputs(seq, data, dropped, body_model, motion_prior, pose_prior, ctx)

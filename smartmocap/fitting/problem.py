@@ -25,6 +25,8 @@ from torch import Tensor, nn
 from smartmocap.body.keypoints import KeypointRegressor
 from smartmocap.body.motion import window_features
 from smartmocap.body.skeleton import FOOT_JOINTS
+from smartmocap.data.amass import CONTACT_INDEX as FOOT_CONTACT_JOINTS
+from smartmocap.data.amass import sole_points, sole_vertices
 from smartmocap.errors import InputError
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.rig import CameraRig
@@ -72,17 +74,31 @@ class EnergyContext:
     """(K,) reprojection weight per keypoint."""
     foot_points: Tensor
     """(F,) indices into the keypoints of the toe/heel points (may be empty)."""
+    sole_ids: Tensor
+    """(S,) the body model's sole vertices (``data/amass.py`` ``sole_vertices``)."""
+    sole_group: Tensor
+    """(S,) contact group of each sole vertex (0 left heel, 1 left toe, 2 right heel, 3 right toe)."""
     robust: str = "gm"
     sigma_px: float = E.DEFAULT_SIGMA_PX
     motion_energy: str = "rec_pos"
     motion_stride: int = 5
     window: int = 25
+    agreement: float = 0.0
+    """> 0: the reprojection kernel's scale per point from the views' agreement
+    (``energies.agreement_scale``, this factor times the median residual of the views that see
+    it, at least ``sigma_px``; 0: ``sigma_px`` everywhere)."""
+    fps: float = 30.0
+    """Input frame rate (the acceleration term is in m/s^2)."""
+    views: str = "sum"
+    """``sum``: E_2D and the camera smoothness terms are summed over the cameras (each camera's
+    mean: more views, more evidence against the same priors; the paper's eq. 4 and the authors'
+    code); ``mean``: averaged over them (the project's convention before issue 19)."""
     frame_step: float = 1.0
     """Input frames per motion-prior frame (``fps / 30``): the prior sees its windows on a 30 fps
     grid, interpolated from the input frames (60 fps phones: 2, 25 fps broadcast: 0.83)."""
 
     def to(self, device) -> EnergyContext:
-        for k in ("keypoint_valid", "keypoint_weights", "foot_points"):
+        for k in ("keypoint_valid", "keypoint_weights", "foot_points", "sole_ids", "sole_group"):
             setattr(self, k, getattr(self, k).to(device))
         self.body_model = self.body_model.to(device)
         self.motion_prior = self.motion_prior.to(device)
@@ -99,7 +115,9 @@ def make_context(body_model, fmt, motion_prior, pose_prior, keypoint_weights: di
         raise InputError(None, f"keypoint_weights name(s) {unknown} not in format {fmt.name} ({', '.join(fmt.names)})")
     w = torch.tensor([float(keypoint_weights.get(n, 1.0)) for n in fmt.names])
     feet = torch.tensor([i for i, n in enumerate(fmt.names) if n in FOOT_POINT_NAMES and bool(valid[i])], dtype=torch.long)
-    return EnergyContext(body_model, reg, motion_prior, pose_prior, valid, w, feet, **kw)
+    sole_ids, sole_group = sole_vertices(body_model)
+    return EnergyContext(body_model, reg, motion_prior, pose_prior, valid, w, feet, torch.as_tensor(sole_ids),
+                         torch.as_tensor(sole_group), **kw)
 
 
 def resample_to_prior_rate(joints: Tensor, R_global: Tensor, step: float) -> tuple[Tensor, Tensor]:
@@ -124,6 +142,8 @@ class FitProblem(nn.Module):
         super().__init__()
         self.body = body
         self.rig = rig
+        self.contacts: Tensor | None = None
+        """``(N, T, 4)`` foot contact labels of the contact joints (``fitting/ground.py``; None: none)."""
 
     def groups(self) -> dict[str, list[nn.Parameter]]:
         g = self.body.groups()
@@ -133,19 +153,24 @@ class FitProblem(nn.Module):
 
     def posed(self, ctx: EnergyContext) -> dict[str, Tensor]:
         """One body evaluation: ``joints (N, T, 22, 3)``, ``kp3d (N, T, K, 3)`` (0 where the body has no
-        counterpart), ``R_global (N, T, 22, 3, 3)``, and the decoded parameters."""
+        counterpart), ``R_global (N, T, 22, 3, 3)``, ``soles (N, T, S, 3)`` (the sole vertices), and
+        the decoded parameters."""
         p = self.body.decode(ctx.pose_prior)
         bm = ctx.body_model
+        kp_ids = torch.as_tensor(ctx.keypoint_regressor.vertex_ids, device=ctx.sole_ids.device)
         joints, points, R_g = bm.joints_points_rotations(p["betas"][:, None], p["global_orient"], p["body_pose"],
-                                                         p["transl"], ctx.keypoint_regressor.vertex_ids)
-        kp = ctx.keypoint_regressor(joints, points)
+                                                         p["transl"], torch.cat([kp_ids, ctx.sole_ids]))
+        P = kp_ids.shape[0]
+        kp = ctx.keypoint_regressor(joints, points[..., :P, :])
+        soles = points[..., P:, :]
         kp = torch.where(ctx.keypoint_valid[:, None], kp, torch.zeros_like(kp))
-        return {**p, "joints": joints, "kp3d": kp, "R_global": R_g}
+        return {**p, "joints": joints, "kp3d": kp, "R_global": R_g, "soles": soles}
 
-    def energy(self, data, ctx: EnergyContext, weights: E.EnergyWeights, posed: dict[str, Tensor] | None = None
-               ) -> tuple[Tensor, dict[str, Tensor]]:
+    def energy(self, data, ctx: EnergyContext, weights: E.EnergyWeights, posed: dict[str, Tensor] | None = None,
+               sigma_px: float | None = None) -> tuple[Tensor, dict[str, Tensor]]:
         """Total ``(N,)`` and the unweighted terms ``{name: (N,)}``. ``data``: a chunked
-        :class:`~smartmocap.fitting.data.FitData` (``kp2d (N, C, T, K, 2)``, ``conf (N, C, T, K)``)."""
+        :class:`~smartmocap.fitting.data.FitData` (``kp2d (N, C, T, K, 2)``, ``conf (N, C, T, K)``).
+        ``sigma_px``: the reprojection kernel's scale of this phase (None: ``ctx.sigma_px``)."""
         posed = posed if posed is not None else self.posed(ctx)
         R, t = self.rig()  # (N, C, T, 3, 3), (N, C, T, 3)
         K = self.rig.intrinsics()  # (N, C, 3, 3)
@@ -154,7 +179,11 @@ class FitProblem(nn.Module):
         conf = data.conf * ctx.keypoint_valid
         terms: dict[str, Tensor] = {}
         w = weights
-        terms["2d"] = E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, ctx.sigma_px, depth)
+        n_views = float(R.shape[1]) if ctx.views == "sum" else 1.0
+        sigma: float | Tensor = ctx.sigma_px if sigma_px is None else float(sigma_px)
+        if ctx.agreement > 0 and ctx.robust == "gm":
+            sigma = E.agreement_scale(uv, data.kp2d, conf, float(sigma), ctx.agreement, depth=depth)
+        terms["2d"] = n_views * E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, sigma, depth)
         if w.w_motion:
             zeros = torch.zeros_like(posed["betas"])[:, None]
             mean_joints = ctx.body_model(zeros, posed["global_orient"], posed["body_pose"], posed["transl"],
@@ -173,13 +202,24 @@ class FitProblem(nn.Module):
             terms["betas"] = E.betas_prior(posed["betas"])
         if w.w_joint_smooth:
             terms["joint_smooth"] = E.joint_smoothness(posed["joints"])
+        if w.w_joint_accel:
+            terms["joint_accel"] = E.joint_acceleration(posed["joints"], ctx.fps)
         centers = self.rig.centers_w()
         if w.w_cam_orient_smooth or w.w_cam_pos_smooth:
-            terms["cam_orient_smooth"], terms["cam_pos_smooth"] = E.camera_smoothness(R, centers, self.rig.moving)
+            orient, pos = E.camera_smoothness(R, centers, self.rig.moving)
+            terms["cam_orient_smooth"], terms["cam_pos_smooth"] = n_views * orient, n_views * pos
         if w.w_ground:
-            feet = torch.cat([posed["joints"][..., list(FOOT_JOINTS), :], posed["kp3d"][..., ctx.foot_points, :]], -2)
+            feet = torch.cat([posed["joints"][..., list(FOOT_JOINTS), :], posed["kp3d"][..., ctx.foot_points, :],
+                              posed["soles"]], -2)
             terms["ground"] = E.ground_penetration(feet)
         if w.w_cam_ground:
             terms["cam_ground"] = E.camera_ground_penetration(centers)
+        if self.contacts is not None and (w.w_contact_height or w.w_contact_slide):
+            if w.w_contact_height:
+                low = sole_points(posed["soles"], ctx.sole_group)  # (N, T, 4, 3) lowest sole vertex per group
+                terms["contact_height"] = E.contact_height(low[..., 2], self.contacts)
+            if w.w_contact_slide:
+                feet_c = posed["joints"][..., list(FOOT_CONTACT_JOINTS), :]  # (N, T, 4, 3)
+                terms["contact_slide"] = E.contact_slide(feet_c, self.contacts)
         total, _ = E.total_energy(terms, w)
         return total, terms

@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from smartmocap.fitting.config import FitConfig, PhaseConfig, StageConfig
 from smartmocap.fitting.data import FitData
+from smartmocap.fitting.ground import label_state
 from smartmocap.fitting.problem import EnergyContext, FitProblem
 from smartmocap.fitting.state import State
 
@@ -62,7 +63,7 @@ def _set_trainable(problem: FitProblem, free: set[str]) -> list[torch.nn.Paramet
 
 
 def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig):
-    total, terms = problem.energy(data, ctx, phase.weights)
+    total, terms = problem.energy(data, ctx, phase.weights, sigma_px=phase.sigma_px)
     return total, terms
 
 
@@ -218,11 +219,14 @@ def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageCon
 def optimize(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str, cfg: FitConfig,
              hold_static: str = "none") -> tuple[State, list[dict]]:
     """Stage ``stage`` of the fit ``cfg`` on ``state`` (its problems cut from the whole-sequence
-    ``data``): the optimized state and the phases' reports (``PhaseReport.as_dict``)."""
+    ``data``): the optimized state and the phases' reports (``PhaseReport.as_dict``). The foot
+    contacts of the contact energies are labelled on ``state`` as it comes in
+    (``fitting/ground.py`` ``label_state``) and stay fixed through the stage."""
     L = state.transl.shape[1]
     cdata = data.chunk(state.starts, L, state.lengths)
     refine = cfg.refine_focal and not cfg.known_cameras
     problem = state.problem(data.moving, data.K, refine_focal=refine)
+    problem.contacts = label_state(state, ctx, cfg.ground)
     reps = run_stage(problem, cdata, ctx, stage_cfg, stage, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
                      refine_focal=refine, hold_static=hold_static)
     return State.from_problem(problem, ctx, state.starts, state.lengths), [r.as_dict() for r in reps]

@@ -40,6 +40,7 @@ OPTIONAL_KEYS: dict[str, tuple[str, Pattern]] = {
     "metrics": ("U", ()),
     "input_frame": ("f", ("T",)),
     "camera_known": ("b", ("C",)),
+    "contacts": ("b", ("T", 4)),
 }
 _DTYPES = {"f": np.float32, "i": np.int64, "b": np.bool_, "U": np.str_}
 _NAN_OK = {"keypoints3d", "kp2d_pred"}  # NaN where the body has no counterpart

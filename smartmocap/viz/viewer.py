@@ -199,6 +199,9 @@ def _body(res: dict, frames: np.ndarray, label: str, color: str, cam_colors: lis
     return {
         "label": label, "color": color,
         "joints": encode_f32(np.asarray(res["joints"])[frames]),
+        # (frames x 4) 0/1 foot contacts of left ankle, left toe, right ankle, right toe (a fit's own labels)
+        "contacts": None if "contacts" not in res else
+        [int(v) for v in np.asarray(res["contacts"], bool)[frames].reshape(-1)],
         "vertices": None if vertices is None else encode_vertices(vertices),
         "cameras": _cameras(res, frames, cam_colors),
     }

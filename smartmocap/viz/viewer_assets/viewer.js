@@ -215,6 +215,8 @@
     return out;
   }
 
+  const CONTACT_JOINTS = [7, 10, 8, 11];  // left ankle, left toe, right ankle, right toe (result.npz contacts)
+
   function frameScene(f) {
     const s = { lines: [], points: [], tris: [], meshes: [], labels: [] };
     if (state.toggles.grid) s.lines.push(...gridLines);
@@ -233,6 +235,11 @@
       } else {
         for (let j = 1; j < DATA.parents.length; j++) s.lines.push({ a: jp(j), b: jp(DATA.parents[j]), color: col, width: 4 });
         for (let j = 0; j < DATA.parents.length; j++) s.points.push({ p: jp(j), color: col, size: 8 });
+      }
+      if (b.contacts) {  // planted feet: a green disc on the ground under each contact joint
+        CONTACT_JOINTS.forEach((j, k) => {
+          if (b.contacts[f * 4 + k]) s.points.push({ p: [J[3 * j], J[3 * j + 1], 0], color: [0.2, 0.85, 0.3, 1], size: 11 });
+        });
       }
       if (state.toggles.trails) {
         for (let g = 1; g < N; g++) {
@@ -718,7 +725,7 @@
       for (const c of b.cameras) {
         cameras.push({ name: c.name, moving: c.moving, color: c.color, K: c.K, size: c.image_size, R: await decode(c.R_w2c), t: await decode(c.t_w2c) });
       }
-      bodies.push({ label: b.label, color: b.color, isTruth: b.label === 'truth', joints, verts, cameras,
+      bodies.push({ label: b.label, color: b.color, isTruth: b.label === 'truth', joints, verts, cameras, contacts: b.contacts || null,
         normals: verts ? new Float32Array(numVertices * 3) : null, normalFrame: -1, pos: null });
     }
     bounds = computeBounds();
