@@ -296,6 +296,20 @@ def test_foot_skating_of_a_planted_foot_is_zero_and_of_a_slide_its_speed(body_mo
     assert q["foot_contact_fraction"] == 0.0
 
 
+def test_own_contacts_and_foot_height_in_contact():
+    """A fit's own contact labels replace HuMoR's rule; the foot height is the soles' in those samples."""
+    fps, T = 30.0, 30
+    toe = 0.04
+    planted = _feet(T, np.full((T, 2), 0.3), 0.5, toe)
+    own = np.zeros((T, 4), bool)
+    own[:10, 1] = True  # only the left toe, first 10 frames
+    heights = np.full((T, 4), 0.02)
+    q = M.motion_quality(planted, fps, toe, contacts=own, sole_heights=heights)
+    assert q["foot_contact_fraction"] == pytest.approx(10 / (4 * T)) and q["foot_skate_cm_s"]["n"] == 10
+    assert q["foot_height_in_contact_cm"]["mean"] == pytest.approx(2.0) and q["foot_height_in_contact_cm"]["n"] == 10
+    assert M.motion_quality(planted, fps, toe)["foot_height_in_contact_cm"]["n"] == 0  # no sole heights given
+
+
 def test_mean_std_ignores_non_finite_and_is_json_safe():
     assert M.mean_std([1.0, 3.0, np.nan]) == {"mean": 2.0, "std": 1.0, "n": 2}
     assert M.mean_std([]) == {"mean": None, "std": None, "n": 0}

@@ -88,6 +88,19 @@ def test_plane_fit_recovers_a_tilted_plane_and_keeps_the_prior_without_spread():
     assert abs(float(est3[0])) < 1e-6 and abs(float(est3[1]) - (-0.03)) < 3e-3
 
 
+def test_each_planted_place_weighs_one_however_often_its_contact_flickers():
+    sole = torch.zeros(60, 2, 3, dtype=f64)
+    sole[:, 1, 0] = 0.5  # two places, 50 cm apart
+    contact = torch.zeros(60, 2, dtype=torch.bool)
+    contact[::3, 0] = True  # place 0: 20 one-frame runs
+    contact[:, 1] = True  # place 1: one long run
+    from smartmocap.fitting.ground import plant_points
+
+    pts, w = plant_points(sole, contact)
+    near0 = pts[:, 0] < 0.25
+    assert float(w[near0].sum()) == pytest.approx(1.0) and float(w[~near0].sum()) == pytest.approx(1.0)
+
+
 def test_estimate_ground_and_level_transform_put_the_soles_on_z0():
     feet, rest = _walk_feet(plane=(0.02, 0.04, 0.12))
     sole = feet.clone()

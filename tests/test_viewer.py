@@ -177,6 +177,19 @@ def test_gt_adds_the_truth_aligned_onto_the_result(scene, tmp_path):
     np.testing.assert_array_equal(V.decode_array(raw["joints"]), gt["joints"])
 
 
+def test_contacts_travel_with_their_frames(scene, tmp_path):
+    """A result's own foot contacts reach the page, subsampled with the frames (the truth has none)."""
+    res = load_result(scene / "gt.npz")
+    labels = np.zeros((FRAMES, 4), bool)
+    labels[1::2, 0] = True
+    labels[:, 3] = True
+    save_result(tmp_path / "r.npz", {**res, "contacts": labels})
+    data = V.read_viewer_data(V.write_viewer(tmp_path / "r.npz", tmp_path / "v.html", every=2, mesh=False).path)
+    got = np.asarray(data["bodies"][0]["contacts"]).reshape(-1, 4).astype(bool)
+    np.testing.assert_array_equal(got, labels[::2])
+    assert V.read_viewer_data(V.write_viewer(scene / "gt.npz", tmp_path / "w.html").path)["bodies"][0]["contacts"] is None
+
+
 def test_every_and_skeleton(scene, tmp_path):
     res = load_result(scene / "gt.npz")
     full = tmp_path / "full.html"

@@ -33,7 +33,7 @@ chunks:
       iters: 100
       lr_cameras: 0.01
       lr_body: 0.01
-      weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 0.0, w_joint_accel: 0.1,
+      weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 0.0, w_joint_accel: 0.03,
                        w_cam_orient_smooth: 100.0, w_cam_pos_smooth: 1000.0, w_ground: 10000.0, w_cam_ground: 10000.0,
                        w_contact_height: 10000.0, w_contact_slide: 100000.0}
     - name: c
@@ -60,4 +60,14 @@ final:
       iters: 200
       lr_cameras: 0.002
       lr_body: 0.003
+      weights: *w_all
+    # L-BFGS to finish (the design's Adam then L-BFGS): with the acceleration prior coupling the
+    # frames, Adam converges slowly on the low-frequency modes (a mono walk's depth); measured on a
+    # dev scene (a training clip, one static camera), W-MPJPE 7.4 -> 5.7 cm with accel 0.1.
+    - name: l
+      free: [cameras, root, pose, betas]
+      anchor_first_root: false
+      optimizer: lbfgs
+      iters: 10
+      lbfgs_inner: 20
       weights: *w_all

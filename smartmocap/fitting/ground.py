@@ -10,9 +10,9 @@ from the motion itself:
    of its part of the sole (the heel for an ankle, the toes for a toe joint; ``data/amass.py``
    ``sole_vertices``, ``sole_points``) is less than ``GroundConfig.contact_height`` above the ground.
 2. :func:`fit_ground_plane`: the plane ``z = a x + b y + c`` through the contact runs' sole
-   points (per run its lowest third, :func:`plant_points`,
-   so that a foot planted for 30 frames is one measurement and the plane is not lifted by the
-   slow moments of heel strike and toe-off), robust (Cauchy reweighting), with a ridge prior on the slope (``GroundConfig.slope_prior``):
+   points (per run its lowest third, :func:`plant_points`, so the plane is not lifted by the slow
+   moments of heel strike and toe-off; each place a foot was planted is one measurement, however
+   long or however often its contact flickered there), robust (Cauchy reweighting), with a ridge prior on the slope (``GroundConfig.slope_prior``):
    a person standing in place measures the height well and the tilt hardly at all, and keeps the
    current vertical then.
 3. :func:`estimate_ground`: labels and plane alternated (``GroundConfig.rounds``), the first
@@ -60,7 +60,8 @@ class GroundConfig:
     rounds: int = 3
     """Alternations of labels and plane."""
     min_runs: int = 2
-    """Fewer contact runs than this: no plane (the current ground is kept)."""
+    """Fewer planted places than this (contact runs more than 10 cm apart): no plane (the current
+    ground is kept)."""
     level: bool = True
     """Level the world on the contacts' plane: after the initialization, before the final stage
     and for the result (False: the initializer's ground stays the world's)."""
@@ -112,21 +113,31 @@ def _runs(contact: Tensor) -> list[tuple[int, int, int]]:
     return runs
 
 
-def plant_points(sole: Tensor, contact: Tensor) -> tuple[Tensor, Tensor]:
-    """The ground measurements of the contact runs: ``sole (T, P, 3)`` sole points (each joint lowered
-    by its rest height), ``contact (T, P)`` -> ``(points (n, 3), weights (n,))``. Per run, its
-    samples at or below the run's lower-third height, together weighing 1: a planted foot touches the
-    ground at the bottom of its run (heel strike and toe-off, still slow, are above it), and a foot
-    planted for 30 frames is one measurement, not 30."""
-    pts, wts = [], []
+def plant_points(sole: Tensor, contact: Tensor, merge_m: float = 0.1) -> tuple[Tensor, Tensor]:
+    """The ground measurements of the contact runs: ``sole (T, P, 3)`` sole points, ``contact (T,
+    P)`` -> ``(points (n, 3), weights (n,))``. Per run, its samples at or below the run's
+    lower-third height (a planted foot touches the ground at the bottom of its run; heel strike and
+    toe-off, still slow, are above it). Each PLACE a foot was planted weighs 1: runs whose median
+    positions lie within ``merge_m`` of each other on the ground (a foot planted for 30 frames, or
+    a noisy foot whose contact flickers on and off at one spot) share that weight, so the tilt is
+    measured by how far apart the plants are, not by how long or how often they last."""
+    pts, wts, centres, members = [], [], [], []
     for p, a, e in _runs(contact):
         run = sole[a:e, p]  # (n, 3)
         z = run[:, 2]
         keep = z <= torch.quantile(z.to(torch.float64), 1.0 / 3.0).to(z.dtype)
+        xy = run[:, :2].median(0).values
+        k = next((i for i, c in enumerate(centres) if float((c - xy).norm()) < merge_m), None)
+        if k is None:
+            centres.append(xy)
+            k = len(centres) - 1
+        members.append(k)
         pts.append(run[keep])
         wts.append(torch.full((int(keep.sum()),), 1.0 / float(keep.sum()), dtype=sole.dtype, device=sole.device))
     if not pts:
         return sole.new_zeros((0, 3)), sole.new_zeros(0)
+    size = torch.bincount(torch.tensor(members), minlength=len(centres)).to(sole.dtype)
+    wts = [w / size[k] for w, k in zip(wts, members)]
     return torch.cat(pts), torch.cat(wts)
 
 
