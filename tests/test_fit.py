@@ -22,7 +22,7 @@ from smartmocap.synth.scene import SynthConfig, make_scene
 
 def _fast_cfg(seq: Path, out: Path, **kw) -> FitConfig:
     cfg = default_fit_config(str(seq), str(out), progress=False, **kw)
-    for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30,))):
+    for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30, 2))):
         for ph, n in zip(getattr(cfg, stage).phases, iters):
             ph.iters = n
     cfg.validate()
@@ -81,7 +81,8 @@ def test_outputs_and_static_cameras(ring3_fit):
     summary = json.loads((ring3_fit / "summary.json").read_text())
     assert summary["init"]["method"] == "mvg" and summary["rollbacks"] == 0  # 3 static cameras: multi-view geometry
     names = [(r["stage"], r["phase"]) for r in summary["stages"]]
-    assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")] and names[-1] == ("final", "c")
+    assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")]
+    assert names[-2:] == [("final", "c"), ("final", "l")]
     assert all(np.isfinite(r["energy_end"]).all() for r in summary["stages"])
     res_px = summary["residual_px"]  # per camera and keypoint, median pixels
     assert set(res_px) == {"cam1", "cam2", "cam3"} and 0 < res_px["cam1"]["left_knee"] < 30
@@ -285,7 +286,8 @@ def test_shipped_fit_configs_load_and_name_their_phases():
     default = config.load(FitConfig, root / "configs" / "fit" / "default.yaml")  # the link to the packaged file
     default.validate()
     assert [p.name for p in default.chunks.phases] == ["a", "b", "c"]
-    assert default.chunks.phases[0].free == ["cameras"] and default.chunks.phases[2].anchor_first_root
+    assert default.chunks.phases[0].free == ["cameras"] and not default.chunks.phases[2].anchor_first_root  # issue 19
+    assert [p.optimizer for p in default.final.phases] == ["adam", "lbfgs"]
     authors = config.load(FitConfig, root / "configs" / "fit" / "authors.yaml")
     authors.validate()
     assert [p.iters for p in authors.chunks.phases] == [2000, 1000, 1000] and authors.final.phases[0].iters == 2000

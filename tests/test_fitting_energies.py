@@ -423,7 +423,8 @@ def test_camera_ground_penetration_values():
 def test_energy_weights_defaults_are_the_authors():
     w = EnergyWeights()
     assert w.as_dict() == {"2d": 1.0, "motion": 10.0, "pose": 10.0, "betas": 100.0, "joint_smooth": 1.0,
-                           "cam_orient_smooth": 1.0, "cam_pos_smooth": 1e5, "ground": 1e4, "cam_ground": 1e4}
+                           "joint_accel": 0.0, "cam_orient_smooth": 1.0, "cam_pos_smooth": 1e5, "ground": 1e4,
+                           "cam_ground": 1e4, "contact_height": 0.0, "contact_slide": 0.0}  # the terms not in the paper: 0
     assert set(w.as_dict()) == set(TERM_NAMES)
     assert [EnergyWeights.authors_phase(p).w_joint_smooth for p in "abc"] == [1.0, 1.0, 0.5]
     assert EnergyWeights.authors_phase("c", w_2d=2.0).w_2d == 2.0
@@ -475,7 +476,7 @@ def test_total_energy_gradient_end_to_end():
                 "cam_ground": camera_ground_penetration(sl(cb))}
 
     total, weighted = total_energy(terms(), EnergyWeights())
-    assert total.shape == (2,) and set(weighted) == set(TERM_NAMES) - {"motion"}
+    assert total.shape == (2,) and set(weighted) == set(terms())
     singles = torch.stack([total_energy(terms(i), EnergyWeights())[0] for i in range(2)])
     assert torch.allclose(total, singles, rtol=1e-12)
     total.sum().backward()

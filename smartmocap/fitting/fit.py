@@ -75,7 +75,7 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
                           partial(_stitch_stage, state, groups, data, ctx, cfg, f"stitch{level}", hold["stitched"]))
     # 4 final, on the level of the whole sequence's contacts
     state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
-    state, run.summary["ground"] = level_state(state, ctx, cfg.ground)
+    run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     result = sequence_result(state, data, ctx)
     contacts = label_state(state, ctx, cfg.ground)[0, :data.num_frames]
     result["contacts"] = contacts.cpu().numpy()
@@ -95,9 +95,12 @@ def _init_stage(cfg: FitConfig, inputs: FitInputs, device) -> StageDone:
 
 
 def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig, hold: str) -> StageDone:
-    """The whole sequence levelled on its contacts, then optimized (``cfg.final``)."""
+    """The whole sequence levelled on its contacts, optimized (``cfg.final``), and levelled again
+    on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
     state, _ = level_state(state, ctx, cfg.ground)
-    return _optimize_stage(state, data, ctx, cfg.final, "final", cfg, hold)
+    state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
+    state, ground = level_state(state, ctx, cfg.ground)
+    return StageDone(state, reports, info={"final_ground": ground})
 
 
 def _optimize_stage(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,

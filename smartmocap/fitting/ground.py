@@ -12,9 +12,9 @@ from the motion itself:
 2. :func:`fit_ground_plane`: the plane ``z = a x + b y + c`` through the contact runs' sole
    points (per run its lowest third, :func:`plant_points`, so the plane is not lifted by the slow
    moments of heel strike and toe-off; each place a foot was planted is one measurement, however
-   long or however often its contact flickered there), robust (Cauchy reweighting), with a ridge prior on the slope (``GroundConfig.slope_prior``):
-   a person standing in place measures the height well and the tilt hardly at all, and keeps the
-   current vertical then.
+   long or however often its contact flickered there), robust (Cauchy reweighting), with a ridge
+   prior on the slope (``GroundConfig.slope_prior``): a person standing in place measures the
+   height well and the tilt hardly at all, and keeps the current vertical then.
 3. :func:`estimate_ground`: labels and plane alternated (``GroundConfig.rounds``), the first
    labels against the lowest decile of the sole heights.
 4. :func:`level_transform`: the rigid world change ``x' = R x + t`` that puts that plane at

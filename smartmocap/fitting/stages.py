@@ -63,8 +63,9 @@ def _set_trainable(problem: FitProblem, free: set[str]) -> list[torch.nn.Paramet
 
 
 def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig):
-    total, terms = problem.energy(data, ctx, phase.weights, sigma_px=phase.sigma_px)
-    return total, terms
+    if phase.sigma_px is None:
+        return problem.energy(data, ctx, phase.weights)
+    return problem.energy(data, ctx, phase.weights, sigma_px=phase.sigma_px)
 
 
 def _free_parameters(problem: FitProblem, phase: PhaseConfig, fixed_cameras: bool, refine_focal: bool,
