@@ -150,6 +150,23 @@ KEYS = ("w_mpjpe_cm", "pa_mpjpe_cm", "scale", "mpe_cm", "moe_rad", "mcpe_cm", "m
         "moving_cam_rad", "s_per_frame")
 
 
+def stamp() -> dict:
+    """The machine and commit a benchmark ran on (its JSON's ``machine`` and ``commit``)."""
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
+    return {"machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}",
+            "commit": commit.stdout.strip()}
+
+
+def write_outputs(res: dict, table: str, json_path: Path | None, md_path: Path | None) -> int:
+    """Print the markdown ``table`` and write ``res`` / the table where asked; returns 0."""
+    print(table)
+    if json_path:
+        json_path.write_text(json.dumps(res, indent=2) + "\n")
+    if md_path:
+        md_path.write_text(table + "\n")
+    return 0
+
+
 def mean_rows(rows: list[dict]) -> dict:
     return {k: float(np.nanmean([r.get(k, np.nan) for r in rows])) for k in KEYS if any(k in r for r in rows)}
 
@@ -229,16 +246,8 @@ def main(argv: list[str] | None = None) -> int:
                       "rigs": args.rigs, "variants": args.variants, "config": str(args.config), "seed": args.seed,
                       "noise_model": args.noise_model,
                       "clip_names": {k: [p.stem for p in v] for k, v in sets.items()}},
-           "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}",
-           "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                    cwd=ROOT).stdout.strip(),
-           "results": results, "scenes": per_scene, "runtime_s": time.time() - t_all}
-    print(md_table(res))
-    if args.json:
-        args.json.write_text(json.dumps(res, indent=2) + "\n")
-    if args.md:
-        args.md.write_text(md_table(res) + "\n")
-    return 0
+           **stamp(), "results": results, "scenes": per_scene, "runtime_s": time.time() - t_all}
+    return write_outputs(res, md_table(res), args.json, args.md)
 
 
 if __name__ == "__main__":

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -31,7 +29,7 @@ import torch
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from fit import DEFAULT_CONFIG, fit_config, held_out  # noqa: E402  (the sibling benchmark's helpers)
+from fit import DEFAULT_CONFIG, fit_config, held_out, stamp, write_outputs  # noqa: E402  (the sibling benchmark's helpers)
 
 from smartmocap.body.model import load_body_model  # noqa: E402
 from smartmocap.eval.motion_quality import motion_report  # noqa: E402
@@ -39,7 +37,6 @@ from smartmocap.fitting.fit import fit  # noqa: E402
 from smartmocap.io.results import load_result  # noqa: E402
 from smartmocap.synth.scene import SynthConfig, make_scene  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
 RIGS = ("rich", "phones", "drones", "mono-static", "mono-moving")
 MULTI_VIEW = ("rich", "phones", "drones")
 KEYS = ("jerk_ratio", "root_speed_ratio", "root_pop_deg", "contact_height_cm_median", "contact_height_cm_p90",
@@ -143,16 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     res = {"config": {"data": [str(d) for d in args.data], "clips": args.clips, "seeds": args.seeds,
                       "frames": args.frames, "rigs": args.rigs, "variants": args.variants, "config": str(args.config),
                       "clip_names": sorted({f"{r['set']}/{r['clip']}" for r in rows})},
-           "machine": f"{platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}",
-           "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                    cwd=ROOT).stdout.strip(),
-           "summary": summary, "scenes": rows, "runtime_s": time.time() - t_all}
-    print(md_table(res))
-    if args.json:
-        args.json.write_text(json.dumps(res, indent=2) + "\n")
-    if args.md:
-        args.md.write_text(md_table(res) + "\n")
-    return 0
+           **stamp(), "summary": summary, "scenes": rows, "runtime_s": time.time() - t_all}
+    return write_outputs(res, md_table(res), args.json, args.md)
 
 
 if __name__ == "__main__":
