@@ -170,15 +170,24 @@ def sole_vertices(body_model: Any, band: float = SOLE_BAND_M) -> tuple[np.ndarra
 def sole_points(soles_w: Tensor, group: Tensor | np.ndarray) -> Tensor:
     """The lowest sole vertex of each contact group: ``soles_w (..., S, 3)`` world points (Z up) of
     :func:`sole_vertices`'s ids, ``group (S,)`` -> ``(..., 4, 3)`` (the point itself; its z is the
-    foot's height above z = 0, its gradient flows to that vertex)."""
+    foot's height above z = 0). No gradient: for the energy use :func:`sole_min_heights`."""
     g = torch.as_tensor(np.asarray(group), dtype=torch.long, device=soles_w.device)
-    z = soles_w[..., 2]
+    z = soles_w[..., 2].detach()
     out = []
     for k in range(len(CONTACT_INDEX)):
-        zk = torch.where(g == k, z, torch.full_like(z, float("inf")))
-        i = zk.argmin(-1, keepdim=True)  # (..., 1)
-        out.append(torch.gather(soles_w, -2, i[..., None].expand(i.shape + (3,))))
+        i = torch.where(g == k, z, torch.full_like(z, float("inf"))).argmin(-1, keepdim=True)  # (..., 1)
+        out.append(torch.gather(soles_w.detach(), -2, i[..., None].expand(i.shape + (3,))))
     return torch.cat(out, -2)
+
+
+def sole_min_heights(soles_w: Tensor, group: Tensor | np.ndarray) -> Tensor:
+    """``soles_w (..., S, 3)``, ``group (S,)`` -> ``(..., 4)``: the height of each contact group's
+    lowest sole vertex, differentiable (a masked minimum: its gradient reaches that vertex by an
+    elementwise mask, no scatter, so it is deterministic on any number of threads)."""
+    g = torch.as_tensor(np.asarray(group), dtype=torch.long, device=soles_w.device)
+    z = soles_w[..., 2]
+    inf = torch.full_like(z, float("inf"))
+    return torch.stack([torch.where(g == k, z, inf).amin(-1) for k in range(len(CONTACT_INDEX))], -1)
 
 
 def sole_heights(body_model: Any, betas: np.ndarray, global_orient: np.ndarray, body_pose: np.ndarray,

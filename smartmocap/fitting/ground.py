@@ -28,18 +28,15 @@ the planted feet on it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from smartmocap.data.amass import CONTACT_INDEX, sole_points
-from smartmocap.fitting import chunks as ch
 from smartmocap.fitting.state import State
-
-FOOT_CONTACT_JOINTS: tuple[int, ...] = tuple(CONTACT_INDEX)
-"""SMPL joint indices of the contact joints: left ankle, left toe (``left_foot``), right ankle, right toe."""
+from smartmocap.fitting.stitch import move_state
 
 
 @dataclass
@@ -96,21 +93,10 @@ def contact_labels(feet: Tensor, low: Tensor, fps: float, cfg: GroundConfig, pla
 
 def _runs(contact: Tensor) -> list[tuple[int, int, int]]:
     """``contact (T, P)`` bool -> ``[(joint, first frame, end frame)]`` of every contiguous contact run."""
-    runs = []
-    c = contact.cpu()
-    for p in range(c.shape[1]):
-        col = c[:, p].tolist()
-        t = 0
-        while t < len(col):
-            if col[t]:
-                e = t
-                while e < len(col) and col[e]:
-                    e += 1
-                runs.append((p, t, e))
-                t = e
-            else:
-                t += 1
-    return runs
+    c = contact.to(torch.int8).cpu()
+    edge = torch.diff(torch.nn.functional.pad(c.T, (1, 1)), dim=1)  # (P, T + 1): +1 where a run starts, -1 after it
+    starts, ends = (edge == 1).nonzero(), (edge == -1).nonzero()  # both sorted by joint, then frame
+    return [(int(p), int(a), int(e)) for (p, a), (_, e) in zip(starts.tolist(), ends.tolist())]
 
 
 def plant_points(sole: Tensor, contact: Tensor, merge_m: float = 0.1) -> tuple[Tensor, Tensor]:
@@ -209,7 +195,7 @@ def state_feet(state: State, ctx: Any) -> tuple[Tensor, Tensor]:
         joints, soles, _ = bm.joints_points_rotations(state.betas[:, None].to(dt), state.global_orient.to(dt),
                                                       state.body_pose.to(dt), state.transl.to(dt), ctx.sole_ids)
         low = sole_points(soles, ctx.sole_group)
-    return joints[..., list(FOOT_CONTACT_JOINTS), :].to(state.transl.dtype), low.to(state.transl.dtype)
+    return joints[..., list(CONTACT_INDEX), :].to(state.transl.dtype), low.to(state.transl.dtype)
 
 
 def label_state(state: State, ctx: Any, cfg: GroundConfig) -> Tensor:
@@ -240,11 +226,5 @@ def level_state(state: State, ctx: Any, cfg: GroundConfig) -> tuple[State, dict[
     R, t = level_transform(plane, low[..., :2][contact].mean(0))
     info["tilt_deg"] = float(torch.rad2deg(torch.arccos(R[2, 2].clamp(-1, 1))))
     info["height_m"] = float(plane[2])
-    R, t = R[None].to(state.transl.dtype), t[None].to(state.transl.dtype)
-    bm = ctx.body_model
-    pr = bm.rest_joints(state.betas.to(bm.v_template.dtype))[..., 0, :].to(state.transl.dtype)
-    motion = ch.ChunkMotion(state.transl, state.global_orient, state.body_pose,
-                            torch.zeros(state.transl.shape[:2] + (1, 3), dtype=state.transl.dtype), state.betas)
-    m = ch.transform_motion(motion, R, t, pr)
-    Rc, tc = ch.transform_extrinsics(R, t, state.R_w2c, state.t_w2c)
-    return replace(state, global_orient=m.global_orient, transl=m.transl, R_w2c=Rc, t_w2c=tc), info
+    moved = move_state(state, R[None].to(state.transl.dtype), t[None].to(state.transl.dtype), ctx.body_model)
+    return moved, info

@@ -25,8 +25,7 @@ from torch import Tensor, nn
 from smartmocap.body.keypoints import KeypointRegressor
 from smartmocap.body.motion import window_features
 from smartmocap.body.skeleton import FOOT_JOINTS
-from smartmocap.data.amass import CONTACT_INDEX as FOOT_CONTACT_JOINTS
-from smartmocap.data.amass import sole_points, sole_vertices
+from smartmocap.data.amass import CONTACT_INDEX, sole_min_heights, sole_vertices
 from smartmocap.errors import InputError
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.rig import CameraRig
@@ -151,26 +150,30 @@ class FitProblem(nn.Module):
         g["focal"] = list(self.rig.focal_parameters())
         return g
 
-    def posed(self, ctx: EnergyContext) -> dict[str, Tensor]:
+    def posed(self, ctx: EnergyContext, soles: bool = True) -> dict[str, Tensor]:
         """One body evaluation: ``joints (N, T, 22, 3)``, ``kp3d (N, T, K, 3)`` (0 where the body has no
-        counterpart), ``R_global (N, T, 22, 3, 3)``, ``soles (N, T, S, 3)`` (the sole vertices), and
-        the decoded parameters."""
+        counterpart), ``R_global (N, T, 22, 3, 3)``, the decoded parameters and, with ``soles``,
+        ``soles (N, T, S, 3)`` (the sole vertices, skinned in the same pass)."""
         p = self.body.decode(ctx.pose_prior)
         bm = ctx.body_model
         kp_ids = torch.as_tensor(ctx.keypoint_regressor.vertex_ids, device=ctx.sole_ids.device)
+        ids = torch.cat([kp_ids, ctx.sole_ids]) if soles else kp_ids
         joints, points, R_g = bm.joints_points_rotations(p["betas"][:, None], p["global_orient"], p["body_pose"],
-                                                         p["transl"], torch.cat([kp_ids, ctx.sole_ids]))
+                                                         p["transl"], ids)
         P = kp_ids.shape[0]
         kp = ctx.keypoint_regressor(joints, points[..., :P, :])
-        soles = points[..., P:, :]
         kp = torch.where(ctx.keypoint_valid[:, None], kp, torch.zeros_like(kp))
-        return {**p, "joints": joints, "kp3d": kp, "R_global": R_g, "soles": soles}
+        out = {**p, "joints": joints, "kp3d": kp, "R_global": R_g}
+        if soles:
+            out["soles"] = points[..., P:, :]
+        return out
 
     def energy(self, data, ctx: EnergyContext, weights: E.EnergyWeights, posed: dict[str, Tensor] | None = None,
                sigma_px: float | None = None) -> tuple[Tensor, dict[str, Tensor]]:
         """Total ``(N,)`` and the unweighted terms ``{name: (N,)}``. ``data``: a chunked
         :class:`~smartmocap.fitting.data.FitData` (``kp2d (N, C, T, K, 2)``, ``conf (N, C, T, K)``).
         ``sigma_px``: the reprojection kernel's scale of this phase (None: ``ctx.sigma_px``)."""
+        w = weights
         posed = posed if posed is not None else self.posed(ctx)
         R, t = self.rig()  # (N, C, T, 3, 3), (N, C, T, 3)
         K = self.rig.intrinsics()  # (N, C, 3, 3)
@@ -178,7 +181,6 @@ class FitProblem(nn.Module):
         uv, depth = project(kp, R, t, K[:, :, None], data.dist[None, :, None])
         conf = data.conf * ctx.keypoint_valid
         terms: dict[str, Tensor] = {}
-        w = weights
         n_views = float(R.shape[1]) if ctx.views == "sum" else 1.0
         sigma: float | Tensor = ctx.sigma_px if sigma_px is None else float(sigma_px)
         if ctx.agreement > 0 and ctx.robust == "gm":
@@ -216,10 +218,10 @@ class FitProblem(nn.Module):
             terms["cam_ground"] = E.camera_ground_penetration(centers)
         if self.contacts is not None and (w.w_contact_height or w.w_contact_slide):
             if w.w_contact_height:
-                low = sole_points(posed["soles"], ctx.sole_group)  # (N, T, 4, 3) lowest sole vertex per group
-                terms["contact_height"] = E.contact_height(low[..., 2], self.contacts)
+                low = sole_min_heights(posed["soles"], ctx.sole_group)  # (N, T, 4) lowest sole vertex per group
+                terms["contact_height"] = E.contact_height(low, self.contacts)
             if w.w_contact_slide:
-                feet_c = posed["joints"][..., list(FOOT_CONTACT_JOINTS), :]  # (N, T, 4, 3)
+                feet_c = posed["joints"][..., list(CONTACT_INDEX), :]  # (N, T, 4, 3)
                 terms["contact_slide"] = E.contact_slide(feet_c, self.contacts)
         total, _ = E.total_energy(terms, w)
         return total, terms

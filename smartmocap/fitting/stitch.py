@@ -25,15 +25,23 @@ def rest_pelvis(body_model, betas: torch.Tensor) -> torch.Tensor:
     return body_model.rest_joints(betas.to(body_model.v_template.dtype))[..., 0, :].to(betas.dtype)
 
 
-def to_chunk_worlds(state: State, body_model) -> State:
-    """Move each problem into the ground frame of its own first frame (cameras follow)."""
+def move_state(state: State, R: torch.Tensor, t: torch.Tensor, body_model) -> State:
+    """Each problem's world changed by ``x' = R[i] x + t[i]`` (``R (N, 3, 3)``, ``t (N, 3)``): the
+    body moved rigidly (its pelvis as a point, its root rotated) and the cameras with it, so every
+    camera sees the same image."""
     pr = rest_pelvis(body_model, state.betas)  # (N, 3)
-    R, t = canonical_transform(state.global_orient[:, 0], state.transl[:, 0] + pr)
     motion = ch.ChunkMotion(state.transl, state.global_orient, state.body_pose,
                             torch.zeros(state.transl.shape[:2] + (1, 3), dtype=state.transl.dtype), state.betas)
     m = ch.transform_motion(motion, R, t, pr)
     Rc, tc = ch.transform_extrinsics(R, t, state.R_w2c, state.t_w2c)
     return replace(state, global_orient=m.global_orient, transl=m.transl, R_w2c=Rc, t_w2c=tc)
+
+
+def to_chunk_worlds(state: State, body_model) -> State:
+    """Move each problem into the ground frame of its own first frame (cameras follow)."""
+    pr = rest_pelvis(body_model, state.betas)  # (N, 3)
+    R, t = canonical_transform(state.global_orient[:, 0], state.transl[:, 0] + pr)
+    return move_state(state, R, t, body_model)
 
 
 def split_state(seq_state: State, starts: list[int], L: int) -> State:
