@@ -22,7 +22,7 @@ from smartmocap.synth.scene import SynthConfig, make_scene
 
 def _fast_cfg(seq: Path, out: Path, **kw) -> FitConfig:
     cfg = default_fit_config(str(seq), str(out), progress=False, **kw)
-    for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30, 2))):
+    for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30, 2)), ("smooth", (3,))):
         for ph, n in zip(getattr(cfg, stage).phases, iters):
             ph.iters = n
     cfg.validate()
@@ -69,6 +69,8 @@ def test_result_stands_on_its_ground_with_contacts(ring3, ring3_fit):
     assert abs(float(np.median(h[c]))) < 0.01  # planted soles on z = 0
     ground = json.loads((ring3_fit / "summary.json").read_text())["ground"]
     assert ground["contact_runs"] >= 2 and ground["tilt_deg"] is not None
+    smoothing = json.loads((ring3_fit / "summary.json").read_text())["smoothing"]
+    assert 0 < smoothing["noise_mm"] < 20 and smoothing["moved_mm"] > 0  # the final motion smoothed
 
 
 def test_outputs_and_static_cameras(ring3_fit):
@@ -82,7 +84,7 @@ def test_outputs_and_static_cameras(ring3_fit):
     assert summary["init"]["method"] == "mvg" and summary["rollbacks"] == 0  # 3 static cameras: multi-view geometry
     names = [(r["stage"], r["phase"]) for r in summary["stages"]]
     assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")]
-    assert names[-2:] == [("final", "c"), ("final", "l")]
+    assert names[-3:] == [("final", "c"), ("final", "l"), ("smooth", "s")]
     assert all(np.isfinite(r["energy_end"]).all() for r in summary["stages"])
     res_px = summary["residual_px"]  # per camera and keypoint, median pixels
     assert set(res_px) == {"cam1", "cam2", "cam3"} and 0 < res_px["cam1"]["left_knee"] < 30

@@ -204,3 +204,26 @@ def test_agreement_scale_separates_one_bad_view_from_consistent_evidence():
     e50 = float(E.reprojection(pred, obs, conf, sigma_px=50.0))
     e200 = float(E.reprojection(pred, obs, conf, sigma_px=E.agreement_scale(pred, obs, conf, 50.0, 2.0)))
     assert e50 < 2500.0 < e200 < 10000.0
+
+
+def test_rotation_acceleration_is_in_radians_per_second_squared():
+    # a constant angular acceleration alpha about a fixed axis: angle 0.5 alpha t^2
+    alpha, fps = 3.0, 30.0
+    t = torch.arange(12, dtype=f64) / fps
+    axis = torch.tensor([0.3, -0.5, 0.8], dtype=f64)
+    axis = axis / axis.norm()
+    R = axis_angle_to_matrix((0.5 * alpha * t**2)[:, None] * axis)[:, None]  # (T, 1, 3, 3)
+    got = float(E.rotation_acceleration(R, fps))
+    assert got == pytest.approx(alpha**2, rel=2e-3)  # the sine of a small step: exact to O(step^2)
+    # steady turning costs nothing, and a constant world rotation changes nothing
+    steady = axis_angle_to_matrix((2.0 * t)[:, None] * axis)[:, None]
+    assert float(E.rotation_acceleration(steady, fps)) == pytest.approx(0.0, abs=1e-18)
+    Q = axis_angle_to_matrix(torch.tensor([1.0, 2.0, -0.5], dtype=f64))
+    assert float(E.rotation_acceleration(Q @ R, fps)) == pytest.approx(got, rel=1e-9)
+    # the mean over rotations, and too few frames give 0
+    both = torch.cat([R, steady], 1)
+    assert float(E.rotation_acceleration(both, fps)) == pytest.approx(got / 2, rel=1e-9)
+    assert float(E.rotation_acceleration(R[:2], fps)) == 0.0
+    with pytest.raises(ValueError, match="R_w must be"):
+        E.rotation_acceleration(R[:, 0], fps)
+

@@ -20,6 +20,7 @@ from smartmocap import config
 from smartmocap.errors import InputError
 from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
 from smartmocap.fitting.ground import GroundConfig
+from smartmocap.fitting.smoothing import SmoothConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 
 GROUPS = ("cameras", "focal", "root", "pose", "betas")
@@ -206,6 +207,8 @@ class FitConfig:
     views weigh more against the priors; the paper, eq. 4) or their ``mean``."""
     ground: GroundConfig = field(default_factory=GroundConfig)
     """Foot contacts, the ground plane and the world's levelling (``fitting/ground.py``)."""
+    smoothing: SmoothConfig = field(default_factory=SmoothConfig)
+    """How the joints are smoothed for the ``smooth`` phases (``fitting/smoothing.py``)."""
     keypoint_weights: dict[str, float] = field(default_factory=dict)
     """Per-keypoint weights of the reprojection term by name (e.g. ``{left_hip: 0.5}``; others 1)."""
     chunks: StageConfig = field(default_factory=StageConfig)
@@ -214,6 +217,10 @@ class FitConfig:
     """Stage 3: after each stitching round."""
     final: StageConfig = field(default_factory=StageConfig)
     """Stage 4: the whole sequence."""
+    smooth: StageConfig = field(default_factory=StageConfig)
+    """The final stage's last step: the body fitted to its own joints smoothed
+    (``fitting/smoothing.py``, the ``joint_target`` energy); no phases (or ``smoothing.enabled``
+    false): the final stage's motion as it is."""
     overwrite: bool = False
     """Replace an existing result in ``out``."""
     resume: bool = False
@@ -242,11 +249,15 @@ class FitConfig:
             bad(f"sigma_px must be positive, got {self.sigma_px}")
         if not (math.isfinite(self.agreement) and self.agreement >= 0):
             bad(f"agreement must be >= 0 (0: off), got {self.agreement}")
+        try:
+            self.smoothing.validate()
+        except ValueError as e:
+            bad(str(e))
         if self.motion_energy not in ENERGY_KINDS:
             bad(f"motion_energy must be one of {', '.join(ENERGY_KINDS)}, got {self.motion_energy!r}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             bad(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
-        for sname in ("chunks", "stitched", "final"):
+        for sname in ("chunks", "stitched", "final", "smooth"):
             for p in getattr(self, sname).phases:
                 unknown = [g for g in p.free if g not in GROUPS]
                 if unknown:

@@ -63,6 +63,8 @@ TERM_WEIGHTS: dict[str, str] = {
     "betas": "w_betas",
     "joint_smooth": "w_joint_smooth",
     "joint_accel": "w_joint_accel",
+    "rot_accel": "w_rot_accel",
+    "joint_target": "w_joint_target",
     "cam_orient_smooth": "w_cam_orient_smooth",
     "cam_pos_smooth": "w_cam_pos_smooth",
     "ground": "w_ground",
@@ -281,10 +283,11 @@ def joint_smoothness(joints: Tensor, order: int = 1) -> Tensor:
     return (d * d).sum(-1).mean((-1, -2))
 
 
-def joint_acceleration(joints: Tensor, fps: float) -> Tensor:
+def joint_acceleration(joints: Tensor, fps: float, weights: Tensor | None = None) -> Tensor:
     """Joint acceleration in physical units: ``joints (..., T, J, 3)``, frame rate ``fps`` ->
     ``(...)`` (m^2/s^4), the mean over the ``T - 2`` second differences and the J joints of
-    ``||(J_{t+1} - 2 J_t + J_{t-1}) fps^2||^2``; 0 when ``T <= 2``.
+    ``||(J_{t+1} - 2 J_t + J_{t-1}) fps^2||^2``, each times ``weights (..., T - 2, J)`` when given
+    (``fitting/smoothing.py``: an inverse variance per frame and joint); 0 when ``T <= 2``.
 
     Not in the paper. A Gaussian prior on acceleration: against a velocity penalty (E_3DS) it
     does not slow steady motion down, and in m/s^2 one weight means the same at any frame rate.
@@ -296,6 +299,42 @@ def joint_acceleration(joints: Tensor, fps: float) -> Tensor:
     if joints.shape[-3] <= 2:
         return joints.new_zeros(joints.shape[:-3])
     d = torch.diff(joints, n=2, dim=-3) * float(fps) ** 2
+    a2 = (d * d).sum(-1)  # (..., T-2, J)
+    if weights is not None:
+        a2 = a2 * weights
+    return a2.mean((-1, -2))
+
+
+def rotation_acceleration(R_w: Tensor, fps: float) -> Tensor:
+    """Angular acceleration of rotations in physical units: ``R_w (..., T, J, 3, 3)`` world-frame
+    rotations (e.g. every joint's global rotation), frame rate ``fps`` -> ``(...)`` (rad^2/s^4), the
+    mean over the ``T - 2`` frames and the J rotations of ``||(w_{t+1} - w_t) fps||^2``, where
+    ``w_t = vee(A - A^T) / 2 * fps`` with ``A = R_{t+1} R_t^T`` is the world-frame angular velocity
+    (the sine-based axis-angle of one frame's rotation, exact for small steps, smooth everywhere:
+    no logarithm and its singularity at pi); 0 when ``T <= 2``.
+
+    Not in the paper. Joint positions do not see every rotation: the pelvis turning about the hip
+    axis or a limb's twist about its bone barely move any joint, so a prior on joint positions
+    (:func:`joint_acceleration`) leaves them free to flicker from frame to frame. This is the same
+    Gaussian prior on the rotations themselves.
+    """
+    if R_w.dim() < 4 or R_w.shape[-2:] != (3, 3):
+        raise ValueError(f"R_w must be (..., T, J, 3, 3); got {tuple(R_w.shape)}")
+    if R_w.shape[-4] <= 2:
+        return R_w.new_zeros(R_w.shape[:-4])
+    A = R_w[..., 1:, :, :, :] @ R_w[..., :-1, :, :, :].transpose(-1, -2)  # (..., T-1, J, 3, 3)
+    S = A - A.transpose(-1, -2)
+    w = torch.stack([S[..., 2, 1], S[..., 0, 2], S[..., 1, 0]], -1) * (0.5 * float(fps))  # (..., T-1, J, 3) rad/s
+    d = torch.diff(w, dim=-3) * float(fps)
+    return (d * d).sum(-1).mean((-1, -2))
+
+
+def joint_target(joints: Tensor, target: Tensor) -> Tensor:
+    """Squared distance to target joints: ``joints (..., T, J, 3)``, ``target`` (broadcastable) ->
+    ``(...)`` (m^2), the mean over frames and joints of ``||J - target||^2``."""
+    if joints.dim() < 3 or joints.shape[-1] != 3:
+        raise ValueError(f"joints must be (..., T, J, 3); got {tuple(joints.shape)}")
+    d = joints - target
     return (d * d).sum(-1).mean((-1, -2))
 
 
@@ -440,6 +479,11 @@ class EnergyWeights:
     528 for a 25-frame chunk)."""
     w_joint_accel: float = 0.0
     """:func:`joint_acceleration` (m^2/s^4; not in the paper: 0 = the authors' method)."""
+    w_joint_target: float = 0.0
+    """:func:`joint_target` (m^2; not in the paper): the smooth stage's pull to the smoothed joints."""
+    w_rot_accel: float = 0.0
+    """:func:`rotation_acceleration` of every joint's global rotation (rad^2/s^4; not in the
+    paper: 0 = the authors' method)."""
     w_cam_orient_smooth: float = 1.0
     """E_COS (:func:`camera_smoothness` orientation, chordal). Authors: 1 on the element mean
     (ours x 1/9)."""

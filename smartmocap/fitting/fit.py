@@ -42,6 +42,7 @@ from smartmocap.fitting.output import sequence_result
 from smartmocap.fitting.problem import EnergyContext
 from smartmocap.fitting.run import FitRun, StageDone, StageEvent
 from smartmocap.fitting.schedule import PRIOR_FPS, FitPlan, plan, prior_frame_step, prior_rows, stage_names
+from smartmocap.fitting.smoothing import smooth_joints
 from smartmocap.fitting.stages import optimize
 from smartmocap.fitting.state import State
 from smartmocap.fitting.stitch import split_state, stitch_groups, to_chunk_worlds
@@ -76,6 +77,7 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
     # 4 final, on the level of the whole sequence's contacts
     state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
+    run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)
     result = sequence_result(state, data, ctx)
     contacts = label_state(state, ctx, cfg.ground)[0, :data.num_frames]
     result["contacts"] = contacts.cpu().numpy()
@@ -95,12 +97,21 @@ def _init_stage(cfg: FitConfig, inputs: FitInputs, device) -> StageDone:
 
 
 def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig, hold: str) -> StageDone:
-    """The whole sequence levelled on its contacts, optimized (``cfg.final``), and levelled again
-    on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
+    """The whole sequence levelled on its contacts, optimized (``cfg.final``), fitted to its own
+    joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``) and
+    levelled again on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
     state, _ = level_state(state, ctx, cfg.ground)
     state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
-    state, ground = level_state(state, ctx, cfg.ground)
-    return StageDone(state, reports, info={"final_ground": ground})
+    info = {}
+    if cfg.smoothing.enabled and cfg.smooth.phases:
+        with torch.no_grad():
+            joints = state.problem(data.moving, data.K).posed(ctx, soles=False)["joints"]  # (1, T, 22, 3)
+        target, info["final_smoothing"] = smooth_joints(joints[0].cpu().numpy(), float(ctx.fps), cfg.smoothing)
+        target_t = torch.as_tensor(target, dtype=joints.dtype, device=joints.device)[None]
+        state, more = optimize(state, data, ctx, cfg.smooth, "smooth", cfg, hold, joint_target=target_t)
+        reports += more
+    state, info["final_ground"] = level_state(state, ctx, cfg.ground)
+    return StageDone(state, reports, info=info)
 
 
 def _optimize_stage(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str,

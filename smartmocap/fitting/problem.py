@@ -143,6 +143,9 @@ class FitProblem(nn.Module):
         self.rig = rig
         self.contacts: Tensor | None = None
         """``(N, T, 4)`` foot contact labels of the contact joints (``fitting/ground.py``; None: none)."""
+        self.joint_target: Tensor | None = None
+        """``(N, T, 22, 3)`` target joints of :func:`~smartmocap.fitting.energies.joint_target`
+        (the smooth stage's smoothed joints, ``fitting/smoothing.py``; None: none)."""
 
     def groups(self) -> dict[str, list[nn.Parameter]]:
         g = self.body.groups()
@@ -185,7 +188,8 @@ class FitProblem(nn.Module):
         sigma: float | Tensor = ctx.sigma_px if sigma_px is None else float(sigma_px)
         if ctx.agreement > 0 and ctx.robust == "gm":
             sigma = E.agreement_scale(uv, data.kp2d, conf, float(sigma), ctx.agreement, depth=depth)
-        terms["2d"] = n_views * E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, sigma, depth)
+        if w.w_2d:
+            terms["2d"] = n_views * E.reprojection(uv, data.kp2d, conf, ctx.keypoint_weights, ctx.robust, sigma, depth)
         if w.w_motion:
             zeros = torch.zeros_like(posed["betas"])[:, None]
             mean_joints = ctx.body_model(zeros, posed["global_orient"], posed["body_pose"], posed["transl"],
@@ -206,6 +210,10 @@ class FitProblem(nn.Module):
             terms["joint_smooth"] = E.joint_smoothness(posed["joints"])
         if w.w_joint_accel:
             terms["joint_accel"] = E.joint_acceleration(posed["joints"], ctx.fps)
+        if w.w_joint_target and self.joint_target is not None:
+            terms["joint_target"] = E.joint_target(posed["joints"], self.joint_target)
+        if w.w_rot_accel:
+            terms["rot_accel"] = E.rotation_acceleration(posed["R_global"], ctx.fps)
         centers = self.rig.centers_w()
         if w.w_cam_orient_smooth or w.w_cam_pos_smooth:
             orient, pos = E.camera_smoothness(R, centers, self.rig.moving)

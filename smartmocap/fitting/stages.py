@@ -218,16 +218,18 @@ def run_stage(problem: FitProblem, data, ctx: EnergyContext, stage_cfg: StageCon
 
 
 def optimize(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageConfig, stage: str, cfg: FitConfig,
-             hold_static: str = "none") -> tuple[State, list[dict]]:
+             hold_static: str = "none", joint_target: torch.Tensor | None = None) -> tuple[State, list[dict]]:
     """Stage ``stage`` of the fit ``cfg`` on ``state`` (its problems cut from the whole-sequence
     ``data``): the optimized state and the phases' reports (``PhaseReport.as_dict``). The foot
     contacts of the contact energies are labelled on ``state`` as it comes in
-    (``fitting/ground.py`` ``label_state``) and stay fixed through the stage."""
+    (``fitting/ground.py`` ``label_state``) and stay fixed through the stage; ``joint_target (N, L, 22, 3)``
+    is the target of the ``joint_target`` energy (the smooth stage)."""
     L = state.transl.shape[1]
     cdata = data.chunk(state.starts, L, state.lengths)
     refine = cfg.refine_focal and not cfg.known_cameras
     problem = state.problem(data.moving, data.K, refine_focal=refine)
     problem.contacts = label_state(state, ctx, cfg.ground)
+    problem.joint_target = joint_target
     reps = run_stage(problem, cdata, ctx, stage_cfg, stage, fixed_cameras=cfg.known_cameras, progress=cfg.progress,
                      refine_focal=refine, hold_static=hold_static)
     return State.from_problem(problem, ctx, state.starts, state.lengths), [r.as_dict() for r in reps]
