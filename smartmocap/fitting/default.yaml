@@ -30,7 +30,7 @@ chunks:
     - name: b
       free: [cameras, root]
       anchor_first_root: false
-      iters: 150
+      iters: 100
       lr_cameras: 0.01
       lr_body: 0.01
       weights: &w_all {w_2d: 1.0, w_motion: 300.0, w_pose: 5.0, w_betas: 1.0, w_joint_smooth: 0.0, w_joint_accel: 0.03,
@@ -39,7 +39,7 @@ chunks:
     - name: c
       free: [cameras, root, pose, betas]
       anchor_first_root: false
-      iters: 150
+      iters: 200
       lr_cameras: 0.005
       lr_body: 0.01
       weights: *w_all
@@ -57,7 +57,7 @@ final:
     - name: c
       free: [cameras, root, pose, betas]
       anchor_first_root: false
-      iters: 150
+      iters: 200
       lr_cameras: 0.002
       lr_body: 0.003
       weights: *w_all
@@ -68,7 +68,7 @@ final:
       free: [cameras, root, pose, betas]
       anchor_first_root: false
       optimizer: lbfgs
-      iters: 15
+      iters: 10
       lbfgs_inner: 20
       weights: *w_all
 # the final stage's last step: the body fitted to its own joints, each joint's trajectory smoothed by
@@ -82,6 +82,6 @@ smooth:
       optimizer: lbfgs
       iters: 15
       lbfgs_inner: 20
-      weights: {w_2d: 0.0, w_motion: 0.0, w_pose: 5.0, w_betas: 0.0, w_joint_smooth: 0.0, w_joint_target: 1000000.0, w_rot_accel: 0.0001,
-                w_cam_orient_smooth: 0.0, w_cam_pos_smooth: 0.0, w_ground: 10000.0, w_cam_ground: 0.0,
-                w_contact_height: 10000.0, w_contact_slide: 100000.0}
+      weights: {w_2d: 0.0, w_motion: 0.0, w_pose: 5.0, w_betas: 0.0, w_joint_smooth: 0.0,
+                w_joint_target: 1000000.0, w_rot_accel: 0.0001, w_cam_orient_smooth: 0.0, w_cam_pos_smooth: 0.0,
+                w_ground: 10000.0, w_cam_ground: 0.0, w_contact_height: 10000.0, w_contact_slide: 100000.0}
