@@ -193,12 +193,13 @@ def main(argv=None) -> int:
         print(f"wrote {a.work / 'report.json'}")
         return 0
 
-    from smartmocap.fitting.config import default_fit_config
+    from smartmocap import config
+    from smartmocap.fitting.config import DEFAULT_CONFIG_FILE, FitConfig
     from smartmocap.fitting.fit import fit
     from smartmocap.io.results import load_result
 
-    overrides = dict(s.split("=", 1) for s in a.sets)
-    cfg = default_fit_config(sequence=str(seq_dir), out=str(a.work / "fit"), **overrides)
+    cfg = config.load(FitConfig, DEFAULT_CONFIG_FILE, overrides={"sequence": str(seq_dir), "out": str(a.work / "fit")},
+                      sets=a.sets)  # --set values read as YAML, like the CLI's
     t1 = time.perf_counter()
     out = fit(cfg)
     report["fit_wall_s"] = round(time.perf_counter() - t1, 1)

@@ -332,3 +332,38 @@ def test_real_noise_model_scales_with_the_body_and_has_limb_gross_errors():
         detector_noise(clean, in_view, NoiseConfig(model="real"), rng)
     with pytest.raises(ValueError, match="model"):
         NoiseConfig(model="laplace").validate()
+
+
+def test_left_right_swaps_come_in_runs_and_exchange_the_sides():
+    from smartmocap.io.formats import get_format
+    from smartmocap.synth.noise import SWAP_FRAMES, side_pairs
+
+    fmt = get_format("BODY_25")
+    C, T, K = 3, 600, fmt.num_keypoints
+    clean = np.zeros((C, T, K, 2))
+    clean[..., 0] = np.arange(K)[None, None, :] * 10.0  # each keypoint at its own x
+    in_view = np.ones((C, T, K), bool)
+    base = NoiseConfig(noise_px=0.0, drop=0.0, outliers=0.0)
+    plain = detector_noise(clean, in_view, base, np.random.default_rng(0), names=fmt.names)
+    assert plain.swapped is None
+    cfg = NoiseConfig(noise_px=0.0, drop=0.0, outliers=0.0, swaps=0.02)
+    det = detector_noise(clean, in_view, cfg, np.random.default_rng(0), names=fmt.names)
+    # the draws before the swaps are the same: unswapped frames equal the plain detections
+    sw = det.swapped
+    assert sw.shape == (C, T) and 0.05 < sw.mean() < 0.4
+    assert np.array_equal(det.kp2d_obs[~sw], plain.kp2d_obs[~sw])
+    pairs = side_pairs(fmt.names)
+    la, ra = fmt.index("left_knee"), fmt.index("right_knee")
+    assert (la, ra) in pairs and len(pairs) == 11  # BODY_25: shoulders to small toes, eyes and ears
+    assert np.array_equal(det.kp2d_obs[sw][:, la], plain.kp2d_obs[sw][:, ra])
+    assert np.array_equal(det.kp2d_obs[sw][:, fmt.index("nose")], plain.kp2d_obs[sw][:, fmt.index("nose")])
+    # runs, not single frames: every run at least SWAP_FRAMES[0] long (except at the sequence's end)
+    for c in range(C):
+        edges = np.diff(np.r_[0, sw[c].astype(int), 0])
+        starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+        lengths = (ends - starts)[ends < T]
+        assert lengths.min() >= SWAP_FRAMES[0]
+    with pytest.raises(ValueError, match="swaps"):
+        NoiseConfig(swaps=1.5).validate()
+    with pytest.raises(ValueError, match="names"):
+        detector_noise(clean, in_view, cfg, np.random.default_rng(0))

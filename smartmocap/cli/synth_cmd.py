@@ -17,6 +17,7 @@ Detections: by default (--noise-model real) the noise measured on real detection
 Pose2Sim's four-phone capture): about 2.2 % of the body's image height per point, and gross errors
 on the limbs. --noise-model gaussian gives the old, far cleaner model: pixel noise of std
 --noise-px / confidence. Both: dropped keypoints (--drop), outliers 50-200 px off (--outliers),
+runs of frames with the person's left and right swapped per camera (--swaps, off by default),
 keypoints behind the camera or off the image removed, optionally a second person (--distractor).
 The same command gives byte-identical files.
 
@@ -52,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     field(p, SynthConfig, "noise_px", "--noise-px")
     field(p, SynthConfig, "drop", "--drop")
     field(p, SynthConfig, "outliers", "--outliers")
+    field(p, SynthConfig, "swaps", "--swaps")
     field(p, SynthConfig, "distractor", "--distractor", const=True)
     field(p, SynthConfig, "seed", "--seed", help="random seed")
     field(p, SynthConfig, "images", "--images", const=True)

@@ -21,6 +21,7 @@ from smartmocap.errors import InputError
 from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
 from smartmocap.fitting.ground import GroundConfig
 from smartmocap.fitting.smoothing import SmoothConfig
+from smartmocap.fitting.swaps import SwapConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 
 GROUPS = ("cameras", "focal", "root", "pose", "betas")
@@ -207,6 +208,9 @@ class FitConfig:
     views weigh more against the priors; the paper, eq. 4) or their ``mean``."""
     ground: GroundConfig = field(default_factory=GroundConfig)
     """Foot contacts, the ground plane and the world's levelling (``fitting/ground.py``)."""
+    swaps: SwapConfig = field(default_factory=SwapConfig)
+    """Left/right swaps of the detections found against the body and undone before the final
+    stage (``fitting/swaps.py``)."""
     smoothing: SmoothConfig = field(default_factory=SmoothConfig)
     """How the joints are smoothed for the ``smooth`` phases (``fitting/smoothing.py``)."""
     keypoint_weights: dict[str, float] = field(default_factory=dict)
@@ -251,6 +255,7 @@ class FitConfig:
             bad(f"agreement must be >= 0 (0: off), got {self.agreement}")
         try:
             self.smoothing.validate()
+            self.swaps.validate()
         except ValueError as e:
             bad(str(e))
         if self.motion_energy not in ENERGY_KINDS:

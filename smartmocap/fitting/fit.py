@@ -46,6 +46,7 @@ from smartmocap.fitting.smoothing import smooth_joints
 from smartmocap.fitting.stages import optimize
 from smartmocap.fitting.state import State
 from smartmocap.fitting.stitch import split_state, stitch_groups, to_chunk_worlds
+from smartmocap.fitting.swaps import fix_swaps
 
 __all__ = ["PRIOR_FPS", "StageEvent", "fit", "prior_frame_step", "prior_rows", "stage_names"]
 
@@ -74,7 +75,8 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
     for level, groups in enumerate(schedule.stitch_levels, 1):
         state = run.stage(1 + level, f"stitch{level}",
                           partial(_stitch_stage, state, groups, data, ctx, cfg, f"stitch{level}", hold["stitched"]))
-    # 4 final, on the level of the whole sequence's contacts
+    # 4 final, on the level of the whole sequence's contacts, with the detections' left/right swaps undone
+    data, run.summary["swaps"] = fix_swaps(state, data, ctx, cfg.swaps)
     state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)

@@ -11,7 +11,11 @@ no nose or eyes on the back of a head, nor the far ear of a head seen in profile
 - with probability ``drop`` a visible keypoint is dropped (missed detection);
 - with probability ``outliers`` a visible, kept keypoint is an outlier: displaced by 50-200 px
   in a random direction from its true position, with a moderate confidence in [0.3, 0.7];
-- invisible or dropped keypoints are written as ``(0, 0, 0)``.
+- invisible or dropped keypoints are written as ``(0, 0, 0)``;
+- with ``swaps > 0``, runs of frames in which one camera's detector takes the person's left for
+  the right (every ``left_*`` keypoint exchanged with its ``right_*`` counterpart, as real
+  detectors do on a back view): each frame starts such a run in each camera with probability
+  ``swaps``, of a length drawn from :data:`SWAP_FRAMES`.
 
 ``model="real"`` replaces the pixel noise by one measured on real detections (MediaPipe
 BlazePose on Pose2Sim's four-phone capture, against the triangulation through the calibrated
@@ -36,6 +40,8 @@ OUTLIER_PX = (50.0, 200.0)
 """Range of an outlier's displacement from the true position, pixels."""
 OUTLIER_CONF = (0.3, 0.7)
 """Range of an outlier's confidence."""
+SWAP_FRAMES = (3, 15)
+"""Range (inclusive) of the length of a left/right swap run, frames."""
 
 
 REAL_SIGMA_REL = 0.0184
@@ -88,12 +94,14 @@ class NoiseConfig:
     model: str = "gaussian"
     """``gaussian``: ``noise_px / confidence``; ``real``: the noise measured on real detections
     (module docstring; ``noise_px`` is then not used)."""
+    swaps: float = 0.0
+    """Probability per camera and frame that a left/right swap run starts (module docstring)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         if not np.isfinite(self.noise_px) or self.noise_px < 0:
             raise ValueError(f"noise_px must be >= 0, got {self.noise_px}")
-        for name in ("drop", "outliers"):
+        for name in ("drop", "outliers", "swaps"):
             v = getattr(self, name)
             if not (0.0 <= v < 1.0):
                 raise ValueError(f"{name} must be a probability in [0, 1), got {v}")
@@ -115,6 +123,8 @@ class Detections:
     """(C, T, K) bool: written as an outlier."""
     sigma_px: np.ndarray
     """(C, T, K) float32 per-axis noise standard deviation used (0 where not detected or outlier)."""
+    swapped: np.ndarray | None = None
+    """(C, T) bool: the camera's left and right keypoints exchanged in that frame (None: no swaps asked)."""
 
 
 def image_mask(kp2d: np.ndarray, depth: np.ndarray, image_size: np.ndarray) -> np.ndarray:
@@ -169,7 +179,39 @@ def detector_noise(kp2d_clean: np.ndarray, in_view: np.ndarray, cfg: NoiseConfig
     obs = np.concatenate([xy, c[..., None]], -1)
     obs = np.where(kept[..., None], obs, 0.0).astype(np.float32)
     sigma_used = np.where(kept & ~outlier, sigma, 0.0).astype(np.float32)
-    return Detections(kp2d_obs=obs, dropped=dropped, outlier=outlier, sigma_px=sigma_used)
+    swapped = None
+    if cfg.swaps > 0:
+        if names is None or len(names) != shape[-1]:
+            raise ValueError("left/right swaps need the keypoint names")
+        swapped = swap_runs(shape[0], shape[1], cfg.swaps, rng)
+        obs = swap_sides(obs, swapped, tuple(names))
+    return Detections(kp2d_obs=obs, dropped=dropped, outlier=outlier, sigma_px=sigma_used, swapped=swapped)
+
+
+def swap_runs(C: int, T: int, rate: float, rng: np.random.Generator) -> np.ndarray:
+    """``(C, T)`` bool: per camera, runs of :data:`SWAP_FRAMES` frames that start in each frame
+    with probability ``rate``."""
+    out = np.zeros((C, T), dtype=bool)
+    starts = rng.random(size=(C, T)) < rate
+    lengths = rng.integers(SWAP_FRAMES[0], SWAP_FRAMES[1] + 1, size=(C, T))
+    for c, t in zip(*np.nonzero(starts)):
+        out[c, t:t + lengths[c, t]] = True
+    return out
+
+
+def side_pairs(names: tuple[str, ...]) -> list[tuple[int, int]]:
+    """Index pairs ``(left_x, right_x)`` of keypoint ``names``."""
+    return [(i, names.index("right_" + n[5:])) for i, n in enumerate(names)
+            if n.startswith("left_") and "right_" + n[5:] in names]
+
+
+def swap_sides(obs: np.ndarray, swapped: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """``obs (C, T, K, D)`` with every left/right pair of ``names`` exchanged where ``swapped (C, T)``."""
+    out = obs.copy()
+    for a, b in side_pairs(names):
+        out[..., a, :] = np.where(swapped[..., None], obs[..., b, :], obs[..., a, :])
+        out[..., b, :] = np.where(swapped[..., None], obs[..., a, :], obs[..., b, :])
+    return out
 
 
 FACE_AWAY_COS = -0.2

@@ -91,6 +91,9 @@ class SynthConfig:
     """Probability that a visible keypoint is dropped."""
     outliers: float = 0.01
     """Probability that a kept keypoint is an outlier (50-200 px off)."""
+    swaps: float = 0.0
+    """Probability per camera and frame that a run of 3-15 frames starts in which the detector
+    takes the person's left for the right (``synth/noise.py``; gt.npz ``swapped (C, T)``)."""
     distractor: bool = False
     """Add a second person walking elsewhere in the scene (second entry in ``people``)."""
     seed: int = 0
@@ -135,7 +138,7 @@ def validate_config(cfg: SynthConfig) -> None:
     if cfg.rig == "static-ring" and int(cfg.num_cameras) < 1:
         raise InputError(None, f"num_cameras must be >= 1, got {cfg.num_cameras}")
     try:
-        NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers, model=cfg.noise_model).validate()
+        NoiseConfig(cfg.noise_px, cfg.drop, cfg.outliers, model=cfg.noise_model, swaps=cfg.swaps).validate()
     except ValueError as e:
         raise InputError(None, str(e)) from None
     if cfg.noise_model == "real" and float(cfg.noise_px) != NOISE_PX_DEFAULT:
@@ -284,7 +287,7 @@ def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
     seen = seen_frames(in_view, has_counterpart)
     check_rig_sees_subject(seen, rig.names, cfg.rig)
     noise_cfg = NoiseConfig(noise_px=float(cfg.noise_px), drop=float(cfg.drop), outliers=float(cfg.outliers),
-                            model=cfg.noise_model)
+                            model=cfg.noise_model, swaps=float(cfg.swaps))
     det: Detections = detector_noise(kp2d_clean, in_view, noise_cfg, rng_noise, names=fmt.names)
 
     distractor_obs = distractor_joints = distractor_motion = None
@@ -321,6 +324,8 @@ def make_scene(cfg: SynthConfig, progress: bool = False) -> SceneSummary:
         "dist": dist.astype(np.float32), "keypoint_format": np.asarray(fmt.name), "rig": np.asarray(cfg.rig),
         "world_from_source_R": R_can.astype(np.float32), "world_from_source_t": t_can.astype(np.float32),
     }
+    if det.swapped is not None:
+        gt["swapped"] = det.swapped
     if distractor_joints is not None:
         gt["distractor_joints"] = distractor_joints[:, :22].astype(np.float32)
     save_result(out / "gt.npz", gt, overwrite=cfg.overwrite)
