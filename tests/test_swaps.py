@@ -6,8 +6,8 @@ import torch
 
 from smartmocap.fitting.config import FitConfig
 from smartmocap.fitting.data import FitData
-from smartmocap.fitting.swaps import SwapConfig, find_swaps, side_permutation, unswap
-from smartmocap.io.formats import get_format
+from smartmocap.fitting.swaps import SwapConfig, find_swaps, unswap
+from smartmocap.io.formats import get_format, side_permutation
 from smartmocap.synth.noise import swap_runs, swap_sides
 
 
@@ -32,16 +32,16 @@ def _scene(C=3, T=80, seed=0):
 
 def test_side_permutation():
     fmt = get_format("BODY_25")
-    perm = side_permutation(fmt.names)
+    perm = torch.tensor(side_permutation(fmt.names))
     assert perm[fmt.index("left_knee")] == fmt.index("right_knee") and perm[fmt.index("right_eye")] == fmt.index("left_eye")
     assert perm[fmt.index("nose")] == fmt.index("nose")
     assert torch.equal(perm[perm], torch.arange(len(fmt.names)))  # an involution
-    assert torch.equal(side_permutation(("a", "left_x")), torch.tensor([0, 1]))  # no counterpart: itself
+    assert side_permutation(("a", "left_x")) == [0, 1]  # no counterpart: itself
 
 
 def test_find_swaps_finds_the_swapped_frames_and_unswap_undoes_them():
     fmt, pred, obs, conf, truth, clean = _scene()
-    perm = side_permutation(fmt.names)
+    perm = torch.tensor(side_permutation(fmt.names))
     found, kept = find_swaps(pred, obs, conf, perm, SwapConfig())
     assert truth.any() and kept.all()
     assert torch.equal(found, truth)
@@ -57,7 +57,7 @@ def test_find_swaps_finds_the_swapped_frames_and_unswap_undoes_them():
 
 def test_find_swaps_leaves_clean_detections_and_a_mirrored_camera_alone():
     fmt, pred, obs, conf, truth, clean = _scene(seed=1)
-    perm = side_permutation(fmt.names)
+    perm = torch.tensor(side_permutation(fmt.names))
     found, kept = find_swaps(pred, clean, conf, perm, SwapConfig())
     assert not found.any() and kept.all()  # noise alone is never a swap
     # a camera whose every frame looks swapped: the body is more likely mirrored there; left alone

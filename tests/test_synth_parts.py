@@ -335,8 +335,8 @@ def test_real_noise_model_scales_with_the_body_and_has_limb_gross_errors():
 
 
 def test_left_right_swaps_come_in_runs_and_exchange_the_sides():
-    from smartmocap.io.formats import get_format
-    from smartmocap.synth.noise import SWAP_FRAMES, side_pairs
+    from smartmocap.io.formats import get_format, side_permutation
+    from smartmocap.synth.noise import SWAP_FRAMES
 
     fmt = get_format("BODY_25")
     C, T, K = 3, 600, fmt.num_keypoints
@@ -352,7 +352,7 @@ def test_left_right_swaps_come_in_runs_and_exchange_the_sides():
     sw = det.swapped
     assert sw.shape == (C, T) and 0.05 < sw.mean() < 0.4
     assert np.array_equal(det.kp2d_obs[~sw], plain.kp2d_obs[~sw])
-    pairs = side_pairs(fmt.names)
+    pairs = [(i, j) for i, j in enumerate(side_permutation(fmt.names)) if fmt.names[i].startswith("left_") and j != i]
     la, ra = fmt.index("left_knee"), fmt.index("right_knee")
     assert (la, ra) in pairs and len(pairs) == 11  # BODY_25: shoulders to small toes, eyes and ears
     assert np.array_equal(det.kp2d_obs[sw][:, la], plain.kp2d_obs[sw][:, ra])

@@ -3,7 +3,8 @@
 A detector looking at a person's back often labels the left limbs as the right ones for a run of
 frames. Before the final stage the fit has a body that the other views and frames agree on, so
 each view's detections in each frame are tested against it twice: as they are, and with every
-``left_*`` keypoint exchanged with its ``right_*`` counterpart (:func:`side_permutation`). Where
+``left_*`` keypoint exchanged with its ``right_*`` counterpart (``io/formats.py``
+``side_permutation``). Where
 the exchanged detections reproject much closer to the body (:func:`find_swaps`: the median
 residual over the sided keypoints below ``ratio`` times the unexchanged one, and at least
 ``min_px`` better), that view's frame is taken as swapped and its detections exchanged
@@ -22,7 +23,7 @@ from smartmocap.fitting.data import FitData
 from smartmocap.fitting.problem import EnergyContext
 from smartmocap.fitting.state import State
 from smartmocap.geometry.cameras import project
-from smartmocap.io.formats import get_format
+from smartmocap.io.formats import get_format, side_permutation
 
 
 @dataclass
@@ -50,16 +51,6 @@ class SwapConfig:
             raise ValueError(f"swaps.max_share must be in (0, 1] (got {self.max_share!r})")
         if self.min_points < 1:
             raise ValueError(f"swaps.min_points must be >= 1 (got {self.min_points!r})")
-
-
-def side_permutation(names: tuple[str, ...] | list[str]) -> Tensor:
-    """``(K,)`` long: each keypoint's index after a left/right exchange (itself if unsided)."""
-    perm = list(range(len(names)))
-    for i, n in enumerate(names):
-        for a, b in (("left_", "right_"), ("right_", "left_")):
-            if n.startswith(a) and b + n[len(a):] in names:
-                perm[i] = list(names).index(b + n[len(a):])
-    return torch.tensor(perm, dtype=torch.long)
 
 
 def _median_residual(pred: Tensor, obs: Tensor, valid: Tensor) -> Tensor:
@@ -104,7 +95,7 @@ def fix_swaps(state: State, data: FitData, ctx: EnergyContext, cfg: SwapConfig) 
     format has no sided points."""
     if not cfg.enabled:
         return data, {"enabled": False}
-    perm = side_permutation(get_format(data.keypoint_format).names).to(data.kp2d.device)
+    perm = torch.tensor(side_permutation(get_format(data.keypoint_format).names), device=data.kp2d.device)
     if state.transl.shape[0] != 1 or bool((perm == torch.arange(perm.shape[0], device=perm.device)).all()):
         return data, {"enabled": True, "tested": False}
     T = data.kp2d.shape[-3]

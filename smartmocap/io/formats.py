@@ -116,6 +116,18 @@ SAME_POINT: dict[str, str] = {"left_foot_index": "left_big_toe", "right_foot_ind
 (the regressor's input): MediaPipe's foot index (second toe tip) for the big toe (~2 cm apart)."""
 
 
+def side_permutation(names: tuple[str, ...] | list[str]) -> list[int]:
+    """Each keypoint's index after exchanging the person's left and right: ``left_x`` <->
+    ``right_x``; unsided points and points without a counterpart map to themselves."""
+    names = list(names)
+    perm = list(range(len(names)))
+    for i, n in enumerate(names):
+        for a, b in (("left_", "right_"), ("right_", "left_")):
+            if n.startswith(a) and b + n[len(a):] in names:
+                perm[i] = names.index(b + n[len(a):])
+    return perm
+
+
 def get_format(name: str) -> KeypointFormat:
     """Look a format up by name (case-insensitive); a clear error lists the known ones."""
     key = name.upper().replace("-", "_")

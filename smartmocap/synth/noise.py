@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smartmocap.io.formats import side_permutation
+
 OUTLIER_PX = (50.0, 200.0)
 """Range of an outlier's displacement from the true position, pixels."""
 OUTLIER_CONF = (0.3, 0.7)
@@ -199,19 +201,9 @@ def swap_runs(C: int, T: int, rate: float, rng: np.random.Generator) -> np.ndarr
     return out
 
 
-def side_pairs(names: tuple[str, ...]) -> list[tuple[int, int]]:
-    """Index pairs ``(left_x, right_x)`` of keypoint ``names``."""
-    return [(i, names.index("right_" + n[5:])) for i, n in enumerate(names)
-            if n.startswith("left_") and "right_" + n[5:] in names]
-
-
 def swap_sides(obs: np.ndarray, swapped: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
     """``obs (C, T, K, D)`` with every left/right pair of ``names`` exchanged where ``swapped (C, T)``."""
-    out = obs.copy()
-    for a, b in side_pairs(names):
-        out[..., a, :] = np.where(swapped[..., None], obs[..., b, :], obs[..., a, :])
-        out[..., b, :] = np.where(swapped[..., None], obs[..., a, :], obs[..., b, :])
-    return out
+    return np.where(swapped[..., None, None], obs[..., side_permutation(names), :], obs)
 
 
 FACE_AWAY_COS = -0.2
