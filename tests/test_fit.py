@@ -84,7 +84,13 @@ def test_outputs_and_static_cameras(ring3_fit):
     assert summary["init"]["method"] == "mvg" and summary["rollbacks"] == 0  # 3 static cameras: multi-view geometry
     names = [(r["stage"], r["phase"]) for r in summary["stages"]]
     assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")]
-    assert names[-3:] == [("final", "c"), ("final", "l"), ("smooth", "s")]
+    # the final phases, then the last one again after each further camera re-solve (resolve.rounds 3)
+    assert [p for st, p in names if st == "final"] == ["c", "l", "l", "l"] and names[-1] == ("smooth", "s")
+    cams = summary["cameras_resolved"]["cameras"]  # every camera re-solved against the body
+    assert set(cams) == {"cam1", "cam2", "cam3"}
+    for c in cams.values():
+        assert c["chosen"] in ("current", "pnp", "kept") and c["residual_px"][1] <= c["residual_px"][0] + 0.5
+        assert 0 < c["centre_std_cm"] < 50 and np.isfinite(c["rotation_std_deg"])
     assert all(np.isfinite(r["energy_end"]).all() for r in summary["stages"])
     res_px = summary["residual_px"]  # per camera and keypoint, median pixels
     assert set(res_px) == {"cam1", "cam2", "cam3"} and 0 < res_px["cam1"]["left_knee"] < 30

@@ -62,3 +62,6 @@ final:
       lr_body: 0.001
       tol: 0.0
       weights: *c
+# the cameras are not re-solved against the body before the final stage (fitting/resolve.py)
+resolve:
+  enabled: false

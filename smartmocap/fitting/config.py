@@ -21,6 +21,7 @@ from smartmocap.errors import InputError
 from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
 from smartmocap.fitting.ground import GroundConfig
 from smartmocap.fitting.smoothing import SmoothConfig
+from smartmocap.fitting.resolve import ResolveConfig
 from smartmocap.fitting.swaps import SwapConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 
@@ -211,6 +212,9 @@ class FitConfig:
     swaps: SwapConfig = field(default_factory=SwapConfig)
     """Left/right swaps of the detections found against the body and undone before the final
     stage (``fitting/swaps.py``)."""
+    resolve: ResolveConfig = field(default_factory=ResolveConfig)
+    """Every camera re-solved against the stitched body before the final stage
+    (``fitting/resolve.py``)."""
     smoothing: SmoothConfig = field(default_factory=SmoothConfig)
     """How the joints are smoothed for the ``smooth`` phases (``fitting/smoothing.py``)."""
     keypoint_weights: dict[str, float] = field(default_factory=dict)
@@ -256,6 +260,7 @@ class FitConfig:
         try:
             self.smoothing.validate()
             self.swaps.validate()
+            self.resolve.validate()
         except ValueError as e:
             bad(str(e))
         if self.motion_energy not in ENERGY_KINDS:

@@ -26,6 +26,7 @@ timings, initializer, rollbacks). The world of the result is the ground frame of
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from smartmocap.fitting.inputs import FitInputs, load_inputs
 from smartmocap.fitting.output import sequence_result
 from smartmocap.fitting.problem import EnergyContext
 from smartmocap.fitting.run import FitRun, StageDone, StageEvent
+from smartmocap.fitting.resolve import resolve_cameras
 from smartmocap.fitting.schedule import PRIOR_FPS, FitPlan, plan, prior_frame_step, prior_rows, stage_names
 from smartmocap.fitting.smoothing import smooth_joints
 from smartmocap.fitting.stages import optimize
@@ -80,6 +82,7 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
     state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)
+    run.summary["cameras_resolved"] = run.init_info.pop("final_resolve", None)
     result = sequence_result(state, data, ctx)
     contacts = label_state(state, ctx, cfg.ground)[0, :data.num_frames]
     result["contacts"] = contacts.cpu().numpy()
@@ -103,8 +106,13 @@ def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig
     joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``) and
     levelled again on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
     state, _ = level_state(state, ctx, cfg.ground)
-    state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
     info = {}
+    state, info["final_resolve"] = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+    state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
+    for _ in range(1, cfg.resolve.rounds if cfg.resolve.enabled else 1):  # alternated: cameras, then the body
+        state, info["final_resolve"] = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+        state, more = optimize(state, data, ctx, replace(cfg.final, phases=cfg.final.phases[-1:]), "final", cfg, hold)
+        reports += more
     if cfg.smoothing.enabled and cfg.smooth.phases:
         with torch.no_grad():
             joints = state.problem(data.moving, data.K).posed(ctx, soles=False)["joints"]  # (1, T, 22, 3)
