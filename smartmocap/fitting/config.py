@@ -20,8 +20,8 @@ from smartmocap import config
 from smartmocap.errors import InputError
 from smartmocap.fitting.energies import DEFAULT_SIGMA_PX, EnergyWeights
 from smartmocap.fitting.ground import GroundConfig
-from smartmocap.fitting.smoothing import SmoothConfig
 from smartmocap.fitting.resolve import ResolveConfig
+from smartmocap.fitting.smoothing import SmoothConfig
 from smartmocap.fitting.swaps import SwapConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 

@@ -41,8 +41,8 @@ from smartmocap.fitting.initialize import held_static_cameras, initialize
 from smartmocap.fitting.inputs import FitInputs, load_inputs
 from smartmocap.fitting.output import sequence_result
 from smartmocap.fitting.problem import EnergyContext
-from smartmocap.fitting.run import FitRun, StageDone, StageEvent
 from smartmocap.fitting.resolve import resolve_cameras
+from smartmocap.fitting.run import FitRun, StageDone, StageEvent
 from smartmocap.fitting.schedule import PRIOR_FPS, FitPlan, plan, prior_frame_step, prior_rows, stage_names
 from smartmocap.fitting.smoothing import smooth_joints
 from smartmocap.fitting.stages import optimize
