@@ -1,11 +1,17 @@
 """Cameras re-solved against the fitted body (smartmocap/fitting/resolve.py)."""
 
+import json
+import shutil
+import warnings
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from smartmocap.fitting.config import FitConfig
+from smartmocap.fitting.config import FitConfig, default_fit_config
+from smartmocap.fitting.fit import fit
 from smartmocap.fitting.resolve import ResolveConfig, pixel_residuals, pose_std, soft_l1_cost, solve_moving, solve_static
+from smartmocap.synth.scene import SynthConfig, make_scene
 
 F = 1500.0  # focal, pixels
 
@@ -153,3 +159,50 @@ def test_pose_std_is_larger_for_a_thin_far_structure_and_shrinks_with_points():
     assert std(thin)[0] > 3 * std(wide)[0]
     assert std(wide[:125])[0] == pytest.approx(2 * std(wide)[0], rel=0.35)  # 1/sqrt(n)
     assert all(np.isfinite(std(wide)))
+
+
+def test_a_camera_that_follows_another_person_is_set_aside(tmp_path):
+    """Four static cameras; the fourth's detections are another person's (another take of the
+    walk, filmed from elsewhere): the fit sets it aside, says so, and the others stay right."""
+
+    scene, other = tmp_path / "scene", tmp_path / "other"
+    make_scene(SynthConfig(out=str(scene), rig="static-ring", num_cameras=4, frames=40, seed=3, noise_model="gaussian"))
+    make_scene(SynthConfig(out=str(other), rig="static-ring", num_cameras=4, frames=40, seed=11, noise_model="gaussian"))
+    shutil.rmtree(scene / "keypoints" / "cam4")
+    (scene / "keypoints" / "cam4").mkdir()
+    for f in sorted((other / "keypoints" / "cam2").iterdir()):
+        (scene / "keypoints" / "cam4" / f.name.replace("cam2", "cam4")).write_bytes(f.read_bytes())
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cfg = default_fit_config(str(scene), str(tmp_path / "fit"), progress=False)
+        for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30, 2)), ("smooth", (3,))):
+            for ph, n in zip(getattr(cfg, stage).phases, iters):
+                ph.iters = n
+        fit(cfg)
+    summary = json.loads((tmp_path / "fit" / "summary.json").read_text())
+    aside = summary["cameras_set_aside"]
+    assert aside["set_aside"] == ["cam4"], aside
+    assert any("cam4" in str(w.message) and "set aside" in str(w.message) for w in caught)
+    r = aside["residual_px"]
+    assert r["cam4"] > 4 * np.median([r["cam1"], r["cam2"], r["cam3"]])
+
+
+def test_set_aside_config_is_validated():
+    for bad in (-1.0, 0.5, 1.0):
+        with pytest.raises(ValueError, match="resolve.set_aside_ratio"):
+            ResolveConfig(set_aside_ratio=bad).validate()
+    ResolveConfig(set_aside_ratio=0.0).validate()  # off
+
+
+def test_moving_camera_track_that_reprojects_best_is_kept():
+    rng = np.random.default_rng(5)
+    T = 30
+    X = _body_points(T, rng)
+    poses = [_look_at(np.array([4.0 * np.cos(a), 4.0 * np.sin(a), 1.5]), np.array([0.0, 0.0, 0.9]))
+             for a in np.linspace(0.0, 0.3, T)]
+    R_true, t_true = np.stack([p[0] for p in poses]), np.stack([p[1] for p in poses])
+    u = np.einsum("tij,tkj->tki", R_true, X) + t_true[:, None]
+    xn = u[..., :2] / u[..., 2:]  # exact detections: the true track is the optimum
+    R, t, info = solve_moving(R_true, t_true, X, xn, np.ones((T, 25)), np.ones((T, 25), bool), F, ResolveConfig(),
+                              0.5, 5.0, 6, 30, rng)
+    assert info["chosen"] == "kept" and np.array_equal(R, R_true) and np.array_equal(t, t_true)

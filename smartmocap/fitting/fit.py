@@ -41,7 +41,7 @@ from smartmocap.fitting.initialize import held_static_cameras, initialize
 from smartmocap.fitting.inputs import FitInputs, load_inputs
 from smartmocap.fitting.output import sequence_result
 from smartmocap.fitting.problem import EnergyContext
-from smartmocap.fitting.resolve import resolve_cameras
+from smartmocap.fitting.resolve import resolve_cameras, set_aside_cameras
 from smartmocap.fitting.run import FitRun, StageDone, StageEvent
 from smartmocap.fitting.schedule import PRIOR_FPS, FitPlan, plan, prior_frame_step, prior_rows, stage_names
 from smartmocap.fitting.smoothing import smooth_joints
@@ -78,7 +78,9 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
         state = run.stage(1 + level, f"stitch{level}",
                           partial(_stitch_stage, state, groups, data, ctx, cfg, f"stitch{level}", hold["stitched"]))
     # 4 final, on the level of the whole sequence's contacts, with the detections' left/right swaps undone
+    # and the cameras that disagree with the body set aside
     data, run.summary["swaps"] = fix_swaps(state, data, ctx, cfg.swaps)
+    data, run.summary["cameras_set_aside"] = set_aside_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
     state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)

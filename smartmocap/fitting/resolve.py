@@ -14,7 +14,15 @@ against it, with the body held:
 - a **moving camera**: its whole trajectory, from two candidates, its current poses and per-frame
   PnP-RANSAC (frames PnP cannot place interpolated); each refined with the robust reprojection
   plus the second differences of its rotation and centre (``mvg_track.smooth_track``, the
-  smoothness weights of ``init.mvg``) and the lower cost kept.
+  smoothness weights of ``init.mvg``) and the lower cost kept, unless the camera's own track
+  reprojects better still (then it is kept: its smoothness is the fit's, and the re-solve is there
+  to leave a wrong basin, not to re-smooth a right one).
+
+A camera that still disagrees with the body after it is re-solved (its detections follow another
+person, or nothing at all) is **set aside** (:func:`set_aside_cameras`): its median residual
+against the body is compared with the other cameras' (the noise they measure), and beyond
+``set_aside_ratio`` times theirs its detections are dropped from the rest of the fit, with a
+warning and a line in summary.json, instead of being trusted.
 
 The robust scale and the RANSAC threshold come from the camera's own residuals against the body
 (their median, the noise it measures), not a fixed number of pixels. A camera with too few
@@ -24,6 +32,7 @@ and reports per camera the residual before and after, how far it moved and which
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -60,6 +69,10 @@ class ResolveConfig:
     """Observed points a static camera needs to be re-solved (a moving camera's frame: ``init.mvg.min_frame_points``)."""
     max_nfev: int = 50
     """Most residual evaluations of a static camera's refinement."""
+    set_aside_ratio: float = 4.0
+    """With three or more cameras, one whose median residual against the body, re-solved, is over
+    this many times the median of the other cameras' is set aside (its detections unused for the
+    rest of the fit; :func:`set_aside_cameras`). 0: never."""
 
     def validate(self) -> None:
         for name in ("scale_factor", "ransac_factor", "min_px"):
@@ -69,6 +82,8 @@ class ResolveConfig:
             raise ValueError(f"resolve.min_conf must be in [0, 1] (got {self.min_conf!r})")
         if self.min_points < 6:
             raise ValueError(f"resolve.min_points must be >= 6 (got {self.min_points!r})")
+        if not self.set_aside_ratio >= 0 or 0 < self.set_aside_ratio <= 1:
+            raise ValueError(f"resolve.set_aside_ratio must be 0 (off) or > 1 (got {self.set_aside_ratio!r})")
         if self.rounds < 1:
             raise ValueError(f"resolve.rounds must be >= 1 (got {self.rounds!r})")
         if self.max_nfev < 1:
@@ -208,8 +223,12 @@ def solve_moving(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, 
     costs = {name: soft_l1_cost(residuals(R, t), w[obs], scale) for name, (R, t, _) in solved.items()}
     name = min(costs, key=costs.get)
     R, t = solved[name][:2]
+    costs["as_is"] = soft_l1_cost(residuals(R0, t0), w[obs], scale)
+    if costs[name] >= costs["as_is"]:
+        name, R, t = "kept", R0, t0  # the fit's own track reprojects better: keep it (its smoothness is the fit's)
     return R, t, {"chosen": name, "residual_px": [float(np.median(r0)), float(np.median(np.linalg.norm(residuals(R, t), axis=-1)))],
-                  "scale_px": scale, "pnp_frames": int(measured.sum()), "frames": int(len(R0))}
+                  "scale_px": scale, "pnp_frames": int(measured.sum()), "frames": int(len(R0)),
+                  "costs": {k: float(v) for k, v in costs.items()}}
 
 
 def _moved(R0: np.ndarray, t0: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[float, float]:
@@ -270,3 +289,30 @@ def resolve_cameras(state: State, data: FitData, ctx: EnergyContext, cfg: Resolv
         R_out[0, :, T:] = R_out[0, :, T - 1:T]
         t_out[0, :, T:] = t_out[0, :, T - 1:T]
     return replace(state, R_w2c=R_out, t_w2c=t_out), info
+
+
+def set_aside_cameras(state: State, data: FitData, ctx: EnergyContext, cfg: ResolveConfig, mvg, seed: int
+                      ) -> tuple[FitData, dict]:
+    """``data`` without the detections of the cameras that disagree with the body (module
+    docstring) -> ``(data, info)``: ``info["set_aside"]`` the names, ``info["residual_px"]`` every
+    camera's median residual after a re-solve against ``state``'s body. Needs three or more
+    cameras with residuals (with two, neither is the odd one out); off with ``set_aside_ratio`` 0."""
+    if not cfg.enabled or cfg.set_aside_ratio == 0 or data.num_cameras < 3 or state.transl.shape[0] != 1:
+        return data, {"set_aside": [], "tested": False}
+    _, info = resolve_cameras(state, data, ctx, cfg, mvg, seed)
+    res = {n: c["residual_px"][1] for n, c in info["cameras"].items() if "residual_px" in c}
+    out = []
+    for name, r in res.items():
+        others = [v for k, v in res.items() if k != name]
+        if len(others) >= 2 and r > cfg.set_aside_ratio * float(np.median(others)):
+            out.append(name)
+    if len(out) * 2 >= len(res):  # a majority cannot be the odd ones out: trust nobody's verdict
+        out = []
+    if out:
+        keep = torch.tensor([n not in out for n in data.camera_names], device=data.conf.device)
+        data = replace(data, conf=data.conf * keep[:, None, None].to(data.conf.dtype))
+        warnings.warn(f"camera(s) {', '.join(out)} disagree with the body the other cameras see (median residual "
+                      + ", ".join(f"{res[n]:.0f} px" for n in out) + " against "
+                      + f"{np.median([v for k, v in res.items() if k not in out]):.0f} px): set aside, their "
+                      "detections are not used; their poses are not to be trusted", stacklevel=2)
+    return data, {"set_aside": out, "tested": True, "residual_px": res}
