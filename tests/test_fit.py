@@ -86,8 +86,8 @@ def test_outputs_and_static_cameras(ring3_fit):
     assert names[:3] == [("chunks", "a"), ("chunks", "b"), ("chunks", "c")]
     # the final phases, then the last one again after each further camera re-solve (resolve.rounds 3)
     assert [p for st, p in names if st == "final"] == ["c", "l", "l", "l"] and names[-1] == ("smooth", "s")
-    cams = summary["cameras_resolved"]["cameras"]  # every camera re-solved against the body
-    assert set(cams) == {"cam1", "cam2", "cam3"}
+    cams = summary["cameras_resolved"]["cameras"]  # every camera re-solved against the body, in 3 rounds
+    assert set(cams) == {"cam1", "cam2", "cam3"} and len(summary["cameras_resolved"]["moves"]) == 3
     for c in cams.values():
         assert c["chosen"] in ("current", "pnp", "kept") and c["residual_px"][1] <= c["residual_px"][0] + 0.5
         assert 0 < c["centre_std_cm"] < 50 and np.isfinite(c["rotation_std_deg"])

@@ -109,12 +109,16 @@ def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig
     levelled again on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
     state, _ = level_state(state, ctx, cfg.ground)
     info = {}
-    state, info["final_resolve"] = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+    state, first = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+    rounds = [first.get("cameras")]
     state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
     for _ in range(1, cfg.resolve.rounds if cfg.resolve.enabled else 1):  # alternated: cameras, then the body
-        state, info["final_resolve"] = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+        state, last = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+        rounds.append(last.get("cameras"))
         state, more = optimize(state, data, ctx, replace(cfg.final, phases=cfg.final.phases[-1:]), "final", cfg, hold)
         reports += more
+    info["final_resolve"] = {**first, "cameras": rounds[-1], "moves": [
+        {n: {k: c[k] for k in ("chosen", "moved_cm", "turned_deg") if k in c} for n, c in r.items()} for r in rounds if r]}
     if cfg.smoothing.enabled and cfg.smooth.phases:
         with torch.no_grad():
             joints = state.problem(data.moving, data.K).posed(ctx, soles=False)["joints"]  # (1, T, 22, 3)

@@ -278,6 +278,8 @@ def resolve_cameras(state: State, data: FitData, ctx: EnergyContext, cfg: Resolv
                 info["cameras"][name] = {"chosen": "kept (too few points)"}
                 continue
             R1, t1, ci = solve_static(R_all[c, 0], t_all[c, 0], X[obs], xn[c][obs], w[obs], float(f[c]), cfg, rng)
+            if data.num_cameras < 2:  # the body was fitted to this one view: its spread says nothing
+                ci["centre_std_cm"] = ci["rotation_std_deg"] = None
             R, t = np.broadcast_to(R1, R_all[c].shape), np.broadcast_to(t1, t_all[c].shape)
         ci["moved_cm"], ci["turned_deg"] = _moved(R_all[c], t_all[c], R, t)
         R_new[c], t_new[c] = R, t
