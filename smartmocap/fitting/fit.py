@@ -80,8 +80,10 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
     # 4 final, on the level of the whole sequence's contacts, with the detections' left/right swaps undone
     # and the cameras that disagree with the body set aside
     data, run.summary["swaps"] = fix_swaps(state, data, ctx, cfg.swaps)
-    data, run.summary["cameras_set_aside"] = set_aside_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
-    state = run.stage(len(schedule.names) - 1, "final", partial(_final_stage, state, data, ctx, cfg, hold["final"]))
+    state, resolved = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
+    data, run.summary["cameras_set_aside"] = set_aside_cameras(data, resolved, cfg.resolve)
+    state = run.stage(len(schedule.names) - 1, "final",
+                      partial(_final_stage, state, data, ctx, cfg, hold["final"], resolved))
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)
     run.summary["cameras_resolved"] = run.init_info.pop("final_resolve", None)
@@ -103,21 +105,23 @@ def _init_stage(cfg: FitConfig, inputs: FitInputs, device) -> StageDone:
     return StageDone(state, info=info)
 
 
-def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig, hold: str) -> StageDone:
-    """The whole sequence levelled on its contacts, optimized (``cfg.final``), fitted to its own
-    joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``) and
+def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig, hold: str, resolved: dict
+                 ) -> StageDone:
+    """The whole sequence (its cameras just re-solved against the body: ``resolved``, the
+    re-solve's info) levelled on its contacts, optimized (``cfg.final``) with the cameras re-solved
+    again between further rounds (``cfg.resolve.rounds``; ``info["final_resolve"]``), fitted to its
+    own joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``) and
     levelled again on the contacts of its final motion (the result's world; ``info["final_ground"]``)."""
     state, _ = level_state(state, ctx, cfg.ground)
     info = {}
-    state, first = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
-    rounds = [first.get("cameras")]
+    rounds = [resolved.get("cameras")]
     state, reports = optimize(state, data, ctx, cfg.final, "final", cfg, hold)
     for _ in range(1, cfg.resolve.rounds if cfg.resolve.enabled else 1):  # alternated: cameras, then the body
         state, last = resolve_cameras(state, data, ctx, cfg.resolve, cfg.init.mvg, cfg.seed)
         rounds.append(last.get("cameras"))
         state, more = optimize(state, data, ctx, replace(cfg.final, phases=cfg.final.phases[-1:]), "final", cfg, hold)
         reports += more
-    info["final_resolve"] = {**first, "cameras": rounds[-1], "moves": [
+    info["final_resolve"] = {**resolved, "cameras": rounds[-1], "moves": [
         {n: {k: c[k] for k in ("chosen", "moved_cm", "turned_deg") if k in c} for n, c in r.items()} for r in rounds if r]}
     if cfg.smoothing.enabled and cfg.smooth.phases:
         with torch.no_grad():

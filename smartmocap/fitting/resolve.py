@@ -104,10 +104,10 @@ def pixel_residuals(R: np.ndarray, t: np.ndarray, X: np.ndarray, xn: np.ndarray,
     return np.where((z > 0)[..., None], (u - xn) * f, 1e6)
 
 
-def _refine_static(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, w: np.ndarray, f: float,
-                   scale: float, max_nfev: int) -> tuple[np.ndarray, np.ndarray]:
-    """One pose ``(R, t)`` refined from ``(R0, t0)`` on points ``X (M, 3)`` / ``xn (M, 2)`` / ``w (M,)``:
-    robust (soft-L1, ``scale`` pixels) least squares over a left rotation increment and the centre."""
+def _pose_functions(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, w: np.ndarray, f: float):
+    """``(pose, residuals)`` of one pose about ``(R0, t0)``, parameters ``p (6,)``: a left rotation
+    increment (rotation vector) and the centre's offset; ``residuals(p)`` the weighted pixel
+    residuals of ``X (M, 3)`` against ``xn (M, 2)`` (``w (M,)``), flattened."""
     c0 = -R0.T @ t0
     sw = np.sqrt(w)[:, None]
 
@@ -116,9 +116,16 @@ def _refine_static(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray
         return R, -R @ (c0 + p[3:])
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        R, t = pose(p)
-        return (pixel_residuals(R, t, X, xn, f) * sw).ravel()
+        return (pixel_residuals(*pose(p), X, xn, f) * sw).ravel()
 
+    return pose, residuals
+
+
+def _refine_static(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, w: np.ndarray, f: float,
+                   scale: float, max_nfev: int) -> tuple[np.ndarray, np.ndarray]:
+    """One pose ``(R, t)`` refined from ``(R0, t0)`` on points ``X (M, 3)`` / ``xn (M, 2)`` / ``w (M,)``:
+    robust (soft-L1, ``scale`` pixels) least squares over a left rotation increment and the centre."""
+    pose, residuals = _pose_functions(R0, t0, X, xn, w, f)
     sol = least_squares(residuals, np.zeros(6), loss="soft_l1", f_scale=scale, max_nfev=max_nfev, x_scale="jac")
     return pose(sol.x)
 
@@ -131,13 +138,7 @@ def pose_std(R: np.ndarray, t: np.ndarray, X: np.ndarray, xn: np.ndarray, w: np.
     ``scale`` and sigma the residuals' robust spread (1.4826 x their median absolute value). The
     body is taken as exact and the detections' errors as independent, so it is a lower bound;
     a thin structure (a person in place, seen from afar) shows as a large centre spread."""
-    c0 = -R.T @ t
-    sw = np.sqrt(w)[:, None]
-
-    def res(p: np.ndarray) -> np.ndarray:
-        Rp = Rotation.from_rotvec(p[:3]).as_matrix() @ R
-        return (pixel_residuals(Rp, -Rp @ (c0 + p[3:]), X, xn, f) * sw).ravel()
-
+    _, res = _pose_functions(R, t, X, xn, w, f)
     r = res(np.zeros(6))
     J = np.empty((r.size, 6))
     for k, h in enumerate([1e-6] * 3 + [1e-5] * 3):  # central differences
@@ -159,35 +160,48 @@ def _scale(r_px: np.ndarray, cfg: ResolveConfig) -> float:
     return max(cfg.scale_factor * float(np.median(r_px)), cfg.min_px)
 
 
+def _best_candidate(starts: dict, refine, residuals, w: np.ndarray, cfg: ResolveConfig, rescales: int
+                    ) -> tuple[str, np.ndarray, np.ndarray, float]:
+    """The candidate poses ``starts`` (name -> ``(R, t)``, ``"current"`` first) each refined
+    ``rescales`` times by ``refine(R, t, scale)``, the robust scale re-measured from its own
+    residuals (``residuals(R, t) -> (M, 2)`` pixels, weights ``w (M,)``) each time (a wrong start's
+    residuals overstate the noise), and compared at the smallest scale found. Returns ``(name, R,
+    t, scale)``; ``name`` is ``"kept"`` with the current pose when no refined candidate lowers its
+    cost."""
+    def scale_of(R, t):
+        return _scale(np.linalg.norm(residuals(R, t), axis=-1), cfg)
+
+    solved = {}
+    for name, (R, t) in starts.items():
+        for _ in range(rescales):
+            R, t = refine(R, t, scale_of(R, t))
+        solved[name] = (R, t)
+    scale = min(scale_of(R, t) for R, t in solved.values())
+    costs = {name: soft_l1_cost(residuals(R, t), w, scale) for name, (R, t) in solved.items()}
+    name = min(costs, key=costs.get)
+    if costs[name] >= soft_l1_cost(residuals(*starts["current"]), w, scale):
+        return "kept", *starts["current"], scale
+    return name, *solved[name], scale
+
+
 def solve_static(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, w: np.ndarray, f: float,
                  cfg: ResolveConfig, rng: np.random.Generator, rescales: int = 3) -> tuple[np.ndarray, np.ndarray, dict]:
     """A static camera's pose against the body: ``R0 (3, 3)``, ``t0 (3,)`` current; ``X (M, 3)``
     body points, ``xn (M, 2)`` normalized detections, ``w (M,)`` weights, ``f`` focal (pixels).
-    Each candidate is refined ``rescales`` times, the robust scale re-measured from its residuals
-    each time (a wrong start's residuals overstate the noise); the candidates are compared at the
-    smallest scale found. Returns ``(R, t, info)`` (module docstring)."""
-    def norms(R, t):
-        return np.linalg.norm(pixel_residuals(R, t, X, xn, f), axis=-1)
+    Candidates: the current pose and a PnP-RANSAC, chosen by :func:`_best_candidate`. Returns
+    ``(R, t, info)`` (module docstring)."""
+    def residuals(R, t):
+        return pixel_residuals(R, t, X, xn, f)
 
-    r0 = norms(R0, t0)
+    r0 = np.linalg.norm(residuals(R0, t0), axis=-1)
     starts = {"current": (R0, t0)}
     found = pnp(X, xn, max(cfg.ransac_factor * float(np.median(r0)), cfg.min_px) / f, rng, 500, cfg.min_points)
     if found is not None:
         starts["pnp"] = found[:2]
-    solved = {}
-    for name, (R, t) in starts.items():
-        for _ in range(rescales):
-            scale = _scale(norms(R, t), cfg)
-            R, t = _refine_static(R, t, X, xn, w, f, scale, cfg.max_nfev)
-        solved[name] = (R, t, _scale(norms(R, t), cfg))
-    scale = min(s for _, _, s in solved.values())
-    costs = {name: soft_l1_cost(pixel_residuals(R, t, X, xn, f), w, scale) for name, (R, t, _) in solved.items()}
-    name = min(costs, key=costs.get)
-    R, t = solved[name][:2]
-    if costs[name] >= soft_l1_cost(pixel_residuals(R0, t0, X, xn, f), w, scale):
-        name, R, t = "kept", R0, t0  # no candidate lowers the cost: keep what was there
+    name, R, t, scale = _best_candidate(
+        starts, lambda R, t, sc: _refine_static(R, t, X, xn, w, f, sc, cfg.max_nfev), residuals, w, cfg, rescales)
     std_cm, std_deg = pose_std(R, t, X, xn, w, f, scale)
-    return R, t, {"chosen": name, "residual_px": [float(np.median(r0)), float(np.median(norms(R, t)))],
+    return R, t, {"chosen": name, "residual_px": [float(np.median(r0)), float(np.median(np.linalg.norm(residuals(R, t), axis=-1)))],
                   "scale_px": scale, "points": int(len(X)), "centre_std_cm": std_cm, "rotation_std_deg": std_deg}
 
 
@@ -196,11 +210,14 @@ def solve_moving(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, 
                  max_iters: int, rng: np.random.Generator, rescales: int = 3) -> tuple[np.ndarray, np.ndarray, dict]:
     """A moving camera's trajectory against the body: ``R0 (T, 3, 3)``, ``t0 (T, 3)`` current;
     ``X (T, K, 3)`` body points, ``xn (T, K, 2)`` normalized detections, ``w (T, K)`` weights,
-    ``obs (T, K)`` usable. Each candidate refined ``rescales`` times with the robust scale
-    re-measured, compared at the smallest scale found (as :func:`solve_static`). Returns
-    ``(R, t, info)`` (module docstring)."""
+    ``obs (T, K)`` usable. Candidates: the current track and a per-frame PnP-RANSAC track, each
+    refined with the track's smoothness, chosen by :func:`_best_candidate` (the current track kept
+    unless one reprojects better). Returns ``(R, t, info)`` (module docstring)."""
     def residuals(R, t):
         return pixel_residuals(R[:, None], t[:, None], X, xn, f)[obs]  # (M, 2)
+
+    def refine(R, t, scale):
+        return smooth_track(R, t, X, xn, w, obs, f, smooth_rot, smooth_pos, scale, max_iters)[:2]
 
     r0 = np.linalg.norm(residuals(R0, t0), axis=-1)
     thr = max(cfg.ransac_factor * float(np.median(r0)), cfg.min_px) / f
@@ -213,22 +230,9 @@ def solve_moving(R0: np.ndarray, t0: np.ndarray, X: np.ndarray, xn: np.ndarray, 
     starts = {"current": (R0, t0)}
     if measured.any():
         starts["pnp"] = interpolate_poses(Rp, tp, measured)
-    solved = {}
-    for name, (R, t) in starts.items():
-        for _ in range(rescales):
-            scale = _scale(np.linalg.norm(residuals(R, t), axis=-1), cfg)
-            R, t, _, _ = smooth_track(R, t, X, xn, w, obs, f, smooth_rot, smooth_pos, scale, max_iters)
-        solved[name] = (R, t, _scale(np.linalg.norm(residuals(R, t), axis=-1), cfg))
-    scale = min(s for _, _, s in solved.values())
-    costs = {name: soft_l1_cost(residuals(R, t), w[obs], scale) for name, (R, t, _) in solved.items()}
-    name = min(costs, key=costs.get)
-    R, t = solved[name][:2]
-    costs["as_is"] = soft_l1_cost(residuals(R0, t0), w[obs], scale)
-    if costs[name] >= costs["as_is"]:
-        name, R, t = "kept", R0, t0  # the fit's own track reprojects better: keep it (its smoothness is the fit's)
+    name, R, t, scale = _best_candidate(starts, refine, residuals, w[obs], cfg, rescales)
     return R, t, {"chosen": name, "residual_px": [float(np.median(r0)), float(np.median(np.linalg.norm(residuals(R, t), axis=-1)))],
-                  "scale_px": scale, "pnp_frames": int(measured.sum()), "frames": int(len(R0)),
-                  "costs": {k: float(v) for k, v in costs.items()}}
+                  "scale_px": scale, "pnp_frames": int(measured.sum()), "frames": int(len(R0))}
 
 
 def _moved(R0: np.ndarray, t0: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[float, float]:
@@ -293,20 +297,19 @@ def resolve_cameras(state: State, data: FitData, ctx: EnergyContext, cfg: Resolv
     return replace(state, R_w2c=R_out, t_w2c=t_out), info
 
 
-def set_aside_cameras(state: State, data: FitData, ctx: EnergyContext, cfg: ResolveConfig, mvg, seed: int
-                      ) -> tuple[FitData, dict]:
+def set_aside_cameras(data: FitData, resolved: dict, cfg: ResolveConfig) -> tuple[FitData, dict]:
     """``data`` without the detections of the cameras that disagree with the body (module
-    docstring) -> ``(data, info)``: ``info["set_aside"]`` the names, ``info["residual_px"]`` every
-    camera's median residual after a re-solve against ``state``'s body. Needs three or more
-    cameras with residuals (with two, neither is the odd one out); off with ``set_aside_ratio`` 0."""
-    if not cfg.enabled or cfg.set_aside_ratio == 0 or data.num_cameras < 3 or state.transl.shape[0] != 1:
+    docstring), judged on ``resolved`` (:func:`resolve_cameras`' info: every camera's median
+    residual after its re-solve) -> ``(data, info)``: ``info["set_aside"]`` the names,
+    ``info["residual_px"]`` per camera. Needs three or more cameras with residuals (with two,
+    neither is the odd one out); off with ``set_aside_ratio`` 0."""
+    res = {n: c["residual_px"][1] for n, c in resolved.get("cameras", {}).items() if "residual_px" in c}
+    if not cfg.enabled or cfg.set_aside_ratio == 0 or len(res) < 3:
         return data, {"set_aside": [], "tested": False}
-    _, info = resolve_cameras(state, data, ctx, cfg, mvg, seed)
-    res = {n: c["residual_px"][1] for n, c in info["cameras"].items() if "residual_px" in c}
     out = []
     for name, r in res.items():
         others = [v for k, v in res.items() if k != name]
-        if len(others) >= 2 and r > cfg.set_aside_ratio * float(np.median(others)):
+        if r > cfg.set_aside_ratio * float(np.median(others)):
             out.append(name)
     if len(out) * 2 >= len(res):  # a majority cannot be the odd ones out: trust nobody's verdict
         out = []
