@@ -177,6 +177,60 @@ def test_rendered_views_are_consistent(tmp_path, body):
     assert torch.equal(v["kp2d_obs"], w["kp2d_obs"])
 
 
+def test_limb_and_neck_placement_moves_points_together(tmp_path, body):
+    """``chain_offset_cm`` moves each limb's points by one shared, side-mirrored offset (in their
+    anchor frames) and ``neck_shift_cm`` the neck along the chest's up axis; off (the defaults) the
+    views are those of the earlier weights, bit for bit."""
+    paths = _write_clips(tmp_path / "clips", 1)
+    ds = ParamWindowDataset(paths, window=8, windows_per_clip=4, generator=torch.Generator().manual_seed(0))
+    batch = torch.utils.data.default_collate([ds[i] for i in range(4)])
+    common = dict(noise_px=[1e-6, 1e-6], drop=[0.0, 0.0], outliers=[0.0, 0.0], placement_cm=0.0,
+                  hip_raise_cm=[0.0, 0.0], hip_widen_cm=[0.0, 0.0], edge_prob=0.0, off_centre=0.0,
+                  distance_m=[4.0, 4.0], body_px_fraction=[0.5, 0.5])
+    reg = union_regressor(body)
+    base = render_views(batch, body, reg, ViewSamplerConfig(**common), np.random.default_rng(3))
+    same = render_views(batch, body, reg, ViewSamplerConfig(chain_offset_cm=0.0, neck_shift_cm=[0.0, 0.0], **common),
+                        np.random.default_rng(3))
+    assert torch.equal(base["kp2d_obs"], same["kp2d_obs"])
+    with pytest.raises(ValueError, match="neck_shift_cm"):
+        ViewSamplerConfig(neck_shift_cm=[5.0, -5.0]).validate()
+    with pytest.raises(ValueError, match="chain_offset_cm"):
+        ViewSamplerConfig(chain_offset_cm=-1.0).validate()
+
+    # the detector's world points, as render_views hands them to detect_points
+    from smartmocap.regressor import synthesis
+    captured = {}
+    real_detect = synthesis.detect_points
+
+    def spy(kp_w, cams, cfg, rng, fmt_mask=None):
+        captured["kp_w"] = kp_w.clone()
+        return real_detect(kp_w, cams, cfg, rng, fmt_mask)
+    synthesis.detect_points = spy
+    try:
+        pts = []
+        for cfg in (ViewSamplerConfig(**common), ViewSamplerConfig(chain_offset_cm=5.0, **common),
+                    ViewSamplerConfig(neck_shift_cm=[-8.0, -8.0], **common)):
+            render_views(batch, body, reg, cfg, np.random.default_rng(3))
+            pts.append(captured["kp_w"])
+        p0, p1, p2 = pts
+    finally:
+        synthesis.detect_points = real_detect
+    d = (p1 - p0).norm(dim=-1)  # (B, T, 28)
+    moved = {n for k, n in enumerate(UNION_NAMES) if d[..., k].max() > 1e-6}
+    assert moved == {f"{s}_{p}" for s in ("left", "right") for p in ("shoulder", "elbow", "wrist", "knee", "ankle")}
+    # one offset per limb: equal lengths along the arm, mirrored sides have equal lengths too
+    arm = [UNION_NAMES.index(f"left_{p}") for p in ("shoulder", "elbow", "wrist")]
+    assert torch.allclose(d[..., arm[0]], d[..., arm[1]], atol=1e-6) and torch.allclose(d[..., arm[0]], d[..., arm[2]], atol=1e-6)
+    r = UNION_NAMES.index("right_knee")
+    assert torch.allclose(d[..., UNION_NAMES.index("left_knee")], d[..., r], atol=1e-6)
+    # the neck 8 cm down the chest, nothing else moved
+    d2 = (p2 - p0).norm(dim=-1)
+    neck = UNION_NAMES.index("neck")
+    assert torch.allclose(d2[..., neck], torch.full_like(d2[..., neck], 0.08), atol=1e-6)
+    assert float(d2[..., [k for k in range(NUM_POINTS) if k != neck]].max()) < 1e-9
+    assert float((p2 - p0)[..., neck, 2].max()) < 0  # down: the test bodies stand upright
+
+
 def test_real_noise_views(tmp_path, body):
     """``real_noise: 1`` gives every view synth's real-detector noise (errors in proportion to the
     body's image size, gross errors on the limbs); 0 leaves the gaussian views bit for bit."""

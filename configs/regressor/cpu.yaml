@@ -33,6 +33,16 @@ device: cpu
 num_threads: 2
 export_dtype: float16
 out: runs/regressor_cpu
+# Keypoint placement (issue 20): the points of other skeletons and detectors are not where the
+# body model's joints are; on top of each point's own offset (placement_cm 2.5, the default), each
+# limb's points move together (mirrored between the sides), the neck up or down the chest, the
+# hips up or down and in or out. A mocap skeleton's shoulders sit ~5 cm lower and narrower than
+# the stand-in's, its neck and hips several cm off (benchmarks/regressor_skeleton.py).
+views:
+  chain_offset_cm: 3.5
+  neck_shift_cm: [-8.0, 6.0]
+  hip_raise_cm: [-2.0, 8.0]
+  hip_widen_cm: [-3.0, 5.0]
 # Loss weights: the orientation terms are small numbers (a 15 deg root error is 0.015 as a mean
 # squared matrix entry, a 10 deg up error 0.03), so they weigh 5 and 10 against the joints'
 # 5 x metres; with 1 and 1 the up error stopped improving at ~10 deg (epoch 4).

@@ -48,6 +48,9 @@ from smartmocap.regressor.normalize import normalize_keypoints
 from smartmocap.synth.noise import NoiseConfig, detector_noise, face_hidden, image_mask
 from smartmocap.synth.rigs import low_pass, smooth_noise
 
+_CHAINS = (("shoulder", "elbow", "wrist"), ("knee", "ankle"))
+"""Limbs whose points share :attr:`ViewSamplerConfig.chain_offset_cm` (names without the side)."""
+
 IMAGE_SIZES = ((1920, 1080), (1280, 720), (1080, 1920), (720, 1280), (1440, 1080), (1000, 1000))
 """(width, height) choices of the virtual cameras: landscape and portrait video, 4:3, square."""
 
@@ -95,13 +98,22 @@ class ViewSamplerConfig:
     """Per-sequence range of how far above the body model's hip joints the detector's hips sit."""
     hip_widen_cm: list[float] = field(default_factory=lambda: [0.0, 4.0])
     """Per-sequence range of how far outside the hip joints the detector's hips sit."""
+    chain_offset_cm: float = 0.0
+    """Standard deviation per axis of a per-sequence offset shared by the points of each limb (arm:
+    shoulder, elbow, wrist; leg: knee, ankle), mirrored between the sides, in each point's anchor
+    frame: other skeletons and detectors move a whole limb's points the same way (a mocap
+    skeleton's shoulders 5 cm lower and narrower than the body model's). 0 draws no random number
+    (the stream of the earlier weights)."""
+    neck_shift_cm: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Per-sequence range of the neck point's shift along the chest's up axis (OpenPose puts it
+    between the shoulders, a mocap skeleton at the base of the neck); [0, 0] draws no random number."""
     betas_std: float = 1.0
     """Standard deviation of the random shapes (clipped to +-2.5)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         for name in ("distance_m", "height_m", "focal_x_width", "body_px_fraction", "noise_px", "drop", "outliers",
-                     "hip_raise_cm", "hip_widen_cm"):
+                     "hip_raise_cm", "hip_widen_cm", "neck_shift_cm"):
             v = getattr(self, name)
             if len(v) != 2 or not v[0] <= v[1]:
                 raise ValueError(f"views.{name} must be [lo, hi] with lo <= hi, got {v}")
@@ -112,6 +124,8 @@ class ViewSamplerConfig:
                 raise ValueError(f"views.{name} must be in [0, 1], got {getattr(self, name)}")
         if not (0.0 <= self.drop[1] < 1.0 and 0.0 <= self.outliers[1] < 1.0):
             raise ValueError("views.drop and views.outliers must be probabilities below 1")
+        if self.chain_offset_cm < 0 or self.placement_cm < 0:
+            raise ValueError("views.chain_offset_cm and views.placement_cm must be >= 0")
 
 
 # ---- windows of motion -----------------------------------------------------------------------
@@ -256,6 +270,45 @@ def body_keypoints(body_model, regressor, betas: Tensor, global_orient: Tensor, 
     return joints, regressor(joints, points)
 
 
+def detect_points(kp_w: Tensor, cams: dict[str, np.ndarray], cfg: ViewSamplerConfig, rng: np.random.Generator,
+                  fmt_mask: np.ndarray | None = None) -> dict[str, Tensor]:
+    """What a detector writes of world points seen by :func:`sample_cameras`'s cameras (module
+    docstring, step 4).
+
+    ``kp_w (B, T, 28, 3)`` float64 union points in the world; ``fmt_mask (28,) | None``: the points
+    the detector has (None: one of the five formats drawn per sequence). Returns float32 network
+    input ``points (B, T, 28, 3)``, ``box (B, T, 3)``, ``frame_ok (B, T)`` bool, the detections
+    ``kp2d_obs (B, T, 28, 3)`` pixels + confidence, and ``visible (B, T, 28)`` bool.
+    """
+    B, T = kp_w.shape[:2]
+    R = torch.from_numpy(cams["R_w2c"])
+    t = torch.from_numpy(cams["t_w2c"])
+    K = torch.from_numpy(cams["K"])
+    uv, depth = project(kp_w, R, t, K[:, None])  # (B, T, 28, 2), (B, T, 28)
+    uv_np, depth_np = uv.numpy(), depth.numpy()
+    in_view = image_mask(uv_np, depth_np, cams["image_size"])
+    centers = -np.einsum("btji,btj->bti", cams["R_w2c"], cams["t_w2c"])  # (B, T, 3)
+    hidden = face_hidden(kp_w.reshape(B * T, NUM_POINTS, 3).numpy(), UNION_NAMES, centers.reshape(1, B * T, 3))
+    in_view &= ~hidden.reshape(B, T, NUM_POINTS)
+    if fmt_mask is None:
+        fmt = rng.integers(0, len(FORMAT_MASKS), size=B)
+        in_view &= FORMAT_MASKS[fmt][:, None, :]
+    else:
+        in_view &= np.asarray(fmt_mask, dtype=bool)[None, None, :]
+    obs = np.zeros((B, T, NUM_POINTS, 3), dtype=np.float32)
+    for b in range(B):
+        noise = NoiseConfig(noise_px=float(_log_uniform(rng, cfg.noise_px)), drop=float(_uniform(rng, cfg.drop)),
+                            outliers=float(_uniform(rng, cfg.outliers)))
+        if cfg.real_noise > 0 and rng.random() < cfg.real_noise:
+            noise = NoiseConfig(drop=noise.drop, outliers=noise.outliers, model="real")
+        obs[b] = detector_noise(uv_np[b:b + 1], in_view[b:b + 1], noise, rng, names=UNION_NAMES).kp2d_obs[0]
+    kp2d_obs = torch.from_numpy(obs)
+    points, box, frame_ok = normalize_keypoints(kp2d_obs.double(), K)
+    f32 = torch.float32
+    return {"points": points.to(f32), "box": box.to(f32), "frame_ok": frame_ok, "kp2d_obs": kp2d_obs,
+            "visible": torch.from_numpy(in_view)}
+
+
 def render_views(params: dict[str, Tensor], body_model, regressor, cfg: ViewSamplerConfig, rng: np.random.Generator,
                  fps: float = 30.0) -> dict[str, Tensor]:
     """One random view of each window in ``params`` (module docstring).
@@ -289,6 +342,14 @@ def render_views(params: dict[str, Tensor], body_model, regressor, cfg: ViewSamp
         k = UNION_NAMES.index(name)
         off[:, k, 0] += side * widen_m
         off[:, k, 1] += raise_m
+    if cfg.chain_offset_cm > 0:
+        for chain in _CHAINS:
+            shift = rng.normal(0.0, cfg.chain_offset_cm / 100.0, (B, 3))
+            for name in chain:
+                for side, sign in (("left_", 1.0), ("right_", -1.0)):
+                    off[:, UNION_NAMES.index(side + name)] += shift * np.array([sign, 1.0, 1.0])
+    if any(cfg.neck_shift_cm):
+        off[:, UNION_NAMES.index("neck"), 1] += _uniform(rng, cfg.neck_shift_cm, B) / 100.0
     R_anchor = R_glob[:, :, torch.as_tensor(ANCHOR_JOINT)]  # (B, T, 28, 3, 3)
     kp_det_w = kp3d_w + torch.einsum("btkij,bkj->btki", R_anchor, torch.from_numpy(off))
 
@@ -296,32 +357,16 @@ def render_views(params: dict[str, Tensor], body_model, regressor, cfg: ViewSamp
     R = torch.from_numpy(cams["R_w2c"])
     t = torch.from_numpy(cams["t_w2c"])
     K = torch.from_numpy(cams["K"])
-    uv, depth = project(kp_det_w, R, t, K[:, None])  # (B, T, 28, 2), (B, T, 28)
-    uv_np, depth_np = uv.numpy(), depth.numpy()
-    in_view = image_mask(uv_np, depth_np, cams["image_size"])
-    centers = -np.einsum("btji,btj->bti", cams["R_w2c"], cams["t_w2c"])  # (B, T, 3)
-    hidden = face_hidden(kp_det_w.reshape(B * T, NUM_POINTS, 3).numpy(), UNION_NAMES, centers.reshape(1, B * T, 3))
-    in_view &= ~hidden.reshape(B, T, NUM_POINTS)
-    fmt = rng.integers(0, len(FORMAT_MASKS), size=B)
-    in_view &= FORMAT_MASKS[fmt][:, None, :]
-    obs = np.zeros((B, T, NUM_POINTS, 3), dtype=np.float32)
-    for b in range(B):
-        noise = NoiseConfig(noise_px=float(_log_uniform(rng, cfg.noise_px)), drop=float(_uniform(rng, cfg.drop)),
-                            outliers=float(_uniform(rng, cfg.outliers)))
-        if cfg.real_noise > 0 and rng.random() < cfg.real_noise:
-            noise = NoiseConfig(drop=noise.drop, outliers=noise.outliers, model="real")
-        obs[b] = detector_noise(uv_np[b:b + 1], in_view[b:b + 1], noise, rng, names=UNION_NAMES).kp2d_obs[0]
-    kp2d_obs = torch.from_numpy(obs)
-    points, box, frame_ok = normalize_keypoints(kp2d_obs.double(), K)
+    det = detect_points(kp_det_w, cams, cfg, rng)
 
     # truth in the camera frame
     joints_c = torch.einsum("btij,btkj->btki", R, joints_w) + t[:, :, None]
     kp3d_c = torch.einsum("btij,btkj->btki", R, kp3d_w) + t[:, :, None]
     f32 = torch.float32
     return {
-        "points": points.to(f32), "box": box.to(f32), "frame_ok": frame_ok, "kp2d_obs": kp2d_obs,
+        "points": det["points"], "box": det["box"], "frame_ok": det["frame_ok"], "kp2d_obs": det["kp2d_obs"],
         "K": K.to(f32), "R_w2c": R.to(f32),
         "global_orient_c": (R @ R_go).to(f32), "body_pose": R_bp.to(f32), "transl_c": joints_c[:, :, 0].to(f32),
         "up_c": R[..., :, 2].to(f32), "betas": betas.to(f32), "joints_c": joints_c.to(f32),
-        "kp3d_c": kp3d_c.to(f32), "visible": torch.from_numpy(in_view),
+        "kp3d_c": kp3d_c.to(f32), "visible": det["visible"],
     }
