@@ -95,11 +95,12 @@ ap.add_argument("--workdir", type=Path, default=None)
 ap.add_argument("--rescore", action="store_true", help="score the fits already in --workdir instead of fitting")
 ap.add_argument("--json", type=Path, default=None)
 ap.add_argument("--md", type=Path, default=None)
+ap.add_argument("--threads", type=int, default=2, help="torch threads (1 to run two benchmarks side by side on 2 cores)")
 
 
 def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     t_all = time.time()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_cameras_"))
     clips = []

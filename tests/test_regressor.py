@@ -431,11 +431,12 @@ def test_regress_command_writes_its_outputs(tmp_path):
     assert main(["regress", str(scene), "--out", str(out), "--overwrite"]) == 0
 
 
-@pytest.mark.parametrize("noise_model, bound", [("gaussian", 5.0), ("real", 8.0)])
+@pytest.mark.parametrize("noise_model, bound", [("gaussian", 5.0), ("real", 6.0)])
 def test_shipped_weights_find_the_up_direction(tmp_path, noise_model, bound):
     """The benchmark's up-vector target (median under 5 deg) on a small scene of the built-in walk
-    at 2 px of noise; with the noise of real detectors (synth's default), which the shipped weights
-    were not trained on, the median is 6.4 deg (measured): bounded at 8."""
+    at 2 px of noise (3.2 deg measured); with the noise of real detectors (synth's default), which
+    the shipped weights were not trained on, the median is 4.0 deg (measured; 6.4 with the weights
+    before issue 20's limb-wise placements): bounded at 6."""
     scene = _scene(tmp_path, "phones", frames=45, seed=1, noise_model=noise_model)
     from smartmocap.io.sequence import load_sequence
     from smartmocap.regressor.infer import regress_sequence
