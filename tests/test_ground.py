@@ -15,7 +15,6 @@ from smartmocap.fitting.ground import (
     contact_labels,
     estimate_ground,
     fit_ground_plane,
-    for_rig,
     joint_speed,
     level_state,
     level_transform,
@@ -228,20 +227,3 @@ def test_rotation_acceleration_is_in_radians_per_second_squared():
     with pytest.raises(ValueError, match="R_w must be"):
         E.rotation_acceleration(R[:, 0], fps)
 
-
-
-def test_rigs_without_a_static_camera_can_label_contacts_by_height():
-    """``contact_speed_all_moving`` replaces the speed bound only when every camera moves; then a
-    foot low on the ground but moving in the world (the cameras' motion in it) is in contact."""
-    cfg = GroundConfig(contact_speed_all_moving=100.0)
-    assert for_rig(cfg, torch.tensor([True, False])) is cfg
-    assert for_rig(GroundConfig(), torch.tensor([True, True])).contact_speed == 0.6
-    moving = for_rig(cfg, torch.tensor([True, True]))
-    assert moving.contact_speed == 100.0 and cfg.contact_speed == 0.6
-    T = 10
-    feet = torch.zeros(T, 4, 3)
-    feet[:, :, 0] = torch.arange(T, dtype=torch.float32)[:, None] * 0.1  # 3 m/s at 30 fps
-    low = feet.clone()
-    low[..., 2] = 0.01
-    assert not contact_labels(feet, low, 30.0, cfg).any()
-    assert contact_labels(feet, low, 30.0, moving).all()

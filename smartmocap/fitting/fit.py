@@ -36,7 +36,7 @@ from smartmocap.errors import InputError
 from smartmocap.eval.metrics import keypoint_residuals
 from smartmocap.fitting.config import FitConfig, StageConfig
 from smartmocap.fitting.data import FitData
-from smartmocap.fitting.ground import for_rig, label_state, level_state
+from smartmocap.fitting.ground import label_state, level_state
 from smartmocap.fitting.initialize import held_static_cameras, initialize
 from smartmocap.fitting.inputs import FitInputs, load_inputs
 from smartmocap.fitting.output import sequence_result
@@ -62,7 +62,6 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None) ->
         raise InputError(None, f"device {cfg.device!r} requested but CUDA is not available")
     device = torch.device(cfg.device)
     inputs = load_inputs(cfg)
-    cfg = replace(cfg, ground=for_rig(cfg.ground, inputs.data.moving))  # the contacts' speed bound for this rig
     schedule = plan(cfg, inputs.data.num_frames, inputs.ctx.frame_step)
     data, ctx = inputs.data.to(device), inputs.ctx.to(device)  # ctx in place: the body model and priors too
     run.open(inputs.data, ctx.frame_step, inputs.dropped, len(schedule.names),

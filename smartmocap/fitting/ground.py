@@ -28,7 +28,7 @@ the planted feet on it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -54,10 +54,6 @@ class GroundConfig:
     apart, soles known to 2-3 cm) hardly at all: the prior keeps the vertical there."""
     height_noise: float = 0.02
     """Standard deviation (m) of a contact's sole height about the plane (fit noise and the foot's roll)."""
-    contact_speed_all_moving: float | None = None
-    """With no static camera: the speed bound (m/s) used instead of ``contact_speed`` (the body's
-    world speed is then entangled with the cameras' own motion; a large value labels contacts by
-    height alone). None: ``contact_speed`` on every rig."""
     rounds: int = 3
     """Alternations of labels and plane."""
     min_runs: int = 2
@@ -66,14 +62,6 @@ class GroundConfig:
     level: bool = True
     """Level the world on the contacts' plane: after the initialization, before the final stage
     and for the result (False: the initializer's ground stays the world's)."""
-
-
-def for_rig(cfg: GroundConfig, moving: Tensor) -> GroundConfig:
-    """``cfg`` for a rig whose cameras move as ``moving (C,)`` bool: ``contact_speed`` replaced by
-    ``contact_speed_all_moving`` when every camera moves and that is set."""
-    if cfg.contact_speed_all_moving is None or not bool(torch.as_tensor(moving).all()):
-        return cfg
-    return replace(cfg, contact_speed=float(cfg.contact_speed_all_moving))
 
 
 def joint_speed(x: Tensor, fps: float) -> Tensor:
