@@ -41,20 +41,21 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from smartmocap.body.model import load_body_model
-from smartmocap.body.skeleton import JOINT_INDEX
-from smartmocap.data.amass import read_amass
-from smartmocap.data.bvh import read_bvh
-from smartmocap.data.clips import find_clips
-from smartmocap.data.retarget import bvh_world, load_mapping
-from smartmocap.data.windows import assign_splits
-from smartmocap.geometry import rotations as rot
-from smartmocap.regressor.evaluate import view_errors
-from smartmocap.regressor.infer import regress_keypoints
-from smartmocap.regressor.layout import UNION_FORMAT, UNION_NAMES, format_mask
-from smartmocap.regressor.model import load_regressor
-from smartmocap.regressor.synthesis import ViewSamplerConfig, body_keypoints, detect_points, sample_cameras, union_regressor
-from smartmocap.train.checkpoint import load_checkpoint
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from regressor import held_out_clips  # noqa: E402
+
+from smartmocap.body.model import load_body_model  # noqa: E402
+from smartmocap.body.skeleton import JOINT_INDEX  # noqa: E402
+from smartmocap.data.amass import read_amass  # noqa: E402
+from smartmocap.data.bvh import read_bvh  # noqa: E402
+from smartmocap.data.retarget import bvh_world, load_mapping  # noqa: E402
+from smartmocap.geometry import rotations as rot  # noqa: E402
+from smartmocap.regressor.evaluate import view_errors  # noqa: E402
+from smartmocap.regressor.infer import regress_keypoints  # noqa: E402
+from smartmocap.regressor.layout import UNION_FORMAT, UNION_NAMES, format_mask  # noqa: E402
+from smartmocap.regressor.model import load_regressor  # noqa: E402
+from smartmocap.regressor.synthesis import ViewSamplerConfig, body_keypoints, detect_points, sample_cameras, union_regressor  # noqa: E402
+from smartmocap.train.checkpoint import load_checkpoint  # noqa: E402
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "smartmocap" / "assets" / "keypoint_regressor.pt"
 JOINT_POINTS = {  # union point -> SMPL joint whose BVH counterpart carries it
@@ -64,20 +65,12 @@ JOINT_POINTS = {  # union point -> SMPL joint whose BVH counterpart carries it
 METRICS = ("up_deg", "orient_deg", "pa_mpjpe_cm")
 
 
-def test_clips(folder: Path, train_cfg: dict, n: int, seed: int) -> list[Path]:
-    paths = find_clips(folder)
-    split = assign_splits(paths, train_cfg.get("val_fraction", 0.2), train_cfg.get("split_seed", 0),
-                          train_cfg.get("val_pool", ["*"]), train_cfg.get("test_clips", []))
-    clips = split["test"] or split["val"]
-    pick = sorted(np.random.default_rng(seed).choice(len(clips), size=min(n, len(clips)), replace=False).tolist())
-    return [clips[i] for i in pick]
-
-
 def clip_points(npz: Path, bvh_path: Path, mapping, body_model, regressor, frames: int) -> dict | None:
     """Stand-in joints ``(T, 22, 3)``, ``global_orient (T, 3, 3)``, union points of the body and of the
     skeleton ``(T, 28, 3)``, world Z-up metres; None when the BVH and the clip do not line up."""
     clip = read_amass(npz)
-    pos, _ = bvh_world(read_bvh(bvh_path), mapping, 30.0)
+    bvh = read_bvh(bvh_path)
+    pos, _ = bvh_world(bvh, mapping, 30.0)
     T = min(frames, clip.poses.shape[0], pos.shape[0])
     go = rot.axis_angle_to_matrix(torch.as_tensor(clip.poses[:T, :3], dtype=torch.float64))
     bp = rot.axis_angle_to_matrix(torch.as_tensor(clip.poses[:T, 3:66], dtype=torch.float64).reshape(T, 21, 3))
@@ -86,7 +79,6 @@ def clip_points(npz: Path, bvh_path: Path, mapping, body_model, regressor, frame
         joints, pts = body_keypoints(body_model, regressor, betas, go, bp, torch.as_tensor(clip.trans[:T]))
     joints, pts = joints.double(), pts.double()
     skel = pts.clone()
-    bvh = read_bvh(bvh_path)
     by_smpl = {t.smpl: t.blend for t in mapping.targets}
     for name, smpl in JOINT_POINTS.items():
         blend = by_smpl[JOINT_INDEX[smpl]]
@@ -106,7 +98,7 @@ def run(args) -> dict:
     body_model = load_body_model("standin")
     regressor = union_regressor(body_model)
     mapping = load_mapping("bandai")
-    clips = test_clips(Path(args.data), train_cfg, args.clips, args.seed)
+    _, clips = held_out_clips(Path(args.data), train_cfg, args.clips, args.seed)
     mask = format_mask("BODY_25")
     errs: dict = {}
     heights: dict = {}
