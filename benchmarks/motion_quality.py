@@ -100,11 +100,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--rescore", action="store_true",
                     help="reuse the scenes and fits already in --workdir (time from their summary.json)")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (1: two runs side by side on 2 cores)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--md", type=Path, default=None)
     args = ap.parse_args(argv)
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     t_all = time.time()
     work = Path(args.workdir or tempfile.mkdtemp(prefix="bench_motion_"))
     body_model = load_body_model("standin")

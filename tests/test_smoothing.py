@@ -1,20 +1,26 @@
 """The adaptive smoothing of the fitted joints (smartmocap/fitting/smoothing.py)."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
+from smartmocap.data.amass import CONTACT_INDEX
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.config import FitConfig
 from smartmocap.fitting.smoothing import (
     SmoothConfig,
     joint_noise_std,
     motion_accel_var,
+    noise_accel_gain,
     smooth_joints,
+    smooth_state,
     smooth_tracks,
+    smoothing_weights,
 )
+from smartmocap.fitting.state import State
 
 FPS = 30.0
 
@@ -110,3 +116,122 @@ def test_smooth_config_is_validated_with_the_fit_config():
     cfg.smoothing = SmoothConfig(strength=-1.0)
     with pytest.raises(Exception, match="smoothing.strength"):
         cfg.validate()
+
+
+def test_noise_accel_gain_is_the_filtered_noise_variance():
+    """A white noise of std delta puts gain * delta^2 into the measured acceleration variance."""
+    gain = noise_accel_gain(FPS, 0.05)
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, 0.003, (20000, 1))
+    var = motion_accel_var(noise, FPS, 0.05, 0.5)
+    assert np.mean(var[100:-100]) == pytest.approx(gain * 0.003**2, rel=0.05)
+    # a wider low-pass lets less of the noise through
+    assert noise_accel_gain(FPS, 0.1) < 0.2 * gain
+
+
+def test_smoothing_weights_subtract_the_noise():
+    """A joint standing still under noise: with the noise taken out its measured acceleration is
+    at the floor (the strongest smoothing) in a good share of the frames and the smoothing is
+    several times stronger than without it, where the noise reads as motion."""
+    rng = np.random.default_rng(4)
+    x = np.full((300, 1, 3), 0.9) + rng.normal(0.0, 0.003, (300, 1, 3))
+    cfg = SmoothConfig()
+    w, delta = smoothing_weights(x, FPS, cfg)
+    w_raw, _ = smoothing_weights(x, FPS, SmoothConfig(subtract_noise=False))
+    assert w.shape == (298, 1) and delta[0] == pytest.approx(0.003, rel=0.1)
+    floor_w = delta[0] ** 2 / cfg.floor_mps2**2 * FPS**4
+    assert w.max() == pytest.approx(floor_w, rel=1e-9) and np.isclose(w, floor_w).mean() > 0.3
+    assert np.median(w) > 5.0 * np.median(w_raw)
+    # a fast joint's weight is its motion's, with or without the noise's share taken out
+    t = np.arange(300) / FPS
+    fast = np.stack([0.15 * np.sin(2 * math.pi * 2.0 * t), 0 * t, 0 * t], -1)[:, None] + rng.normal(0.0, 0.003, (300, 1, 3))
+    wf, _ = smoothing_weights(fast, FPS, cfg)
+    wf_raw, _ = smoothing_weights(fast, FPS, SmoothConfig(subtract_noise=False))
+    assert np.median(wf) < 0.01 * floor_w
+    assert np.median(wf) == pytest.approx(np.median(wf_raw), rel=0.05)
+
+
+def _state(T: int, rng: np.random.Generator) -> State:
+    from smartmocap.geometry.rotations import axis_angle_to_matrix
+    aa = torch.as_tensor(rng.normal(0.0, 0.02, (1, T, 3)) + np.array([0.0, 0.0, 1.0]))
+    return State(global_orient=axis_angle_to_matrix(aa), body_pose=torch.eye(3, dtype=torch.float64).expand(1, T, 21, 3, 3),
+                 pose_z=torch.as_tensor(rng.normal(0.0, 0.05, (1, T, 4))),
+                 transl=torch.as_tensor(np.array([0.5, 0.2, 0.9]) + rng.normal(0.0, 0.003, (1, T, 3))),
+                 betas=torch.zeros(1, 10, dtype=torch.float64),
+                 R_w2c=torch.eye(3, dtype=torch.float64).expand(1, 2, T, 3, 3).clone(),
+                 t_w2c=torch.zeros(1, 2, T, 3, dtype=torch.float64), starts=[0], lengths=[T])
+
+
+def test_smooth_state_smooths_as_little_as_the_fastest_joint_allows():
+    rng = np.random.default_rng(5)
+    T = 120
+    state = _state(T, rng)
+    still = np.full((T, 2, 3), 0.9) + rng.normal(0.0, 0.003, (T, 2, 3))  # two calm joints
+    out = smooth_state(state, still, FPS, SmoothConfig())
+    jerk = lambda x: float(np.abs(np.diff(np.asarray(x), 3, axis=-2)).mean())  # noqa: E731
+    assert jerk(out.transl[0]) < 0.1 * jerk(state.transl[0])
+    assert jerk(out.pose_z[0]) < 0.1 * jerk(state.pose_z[0])
+    R = out.global_orient[0]
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3, dtype=R.dtype).expand_as(R), atol=1e-10)
+    assert torch.allclose(torch.linalg.det(R), torch.ones(T, dtype=R.dtype))
+    # the mean pose stays where it was; shape, cameras and the body's pose matrices are untouched
+    assert torch.allclose(out.transl.mean(1), state.transl.mean(1), atol=1e-3)
+    assert out.betas is state.betas and out.R_w2c is state.R_w2c
+    # one fast joint holds every parameter: a frame is smoothed by its fastest joint
+    t = np.arange(T) / FPS
+    wave = still.copy()
+    wave[:, 1, 0] += 0.3 * np.sin(2 * math.pi * 2.5 * t)
+    held = smooth_state(state, wave, FPS, SmoothConfig())
+    assert jerk(held.transl[0]) > 0.5 * jerk(state.transl[0])
+    # too short: the state itself; several problems: refused
+    short = _state(3, rng)
+    assert smooth_state(short, still[:3], FPS, SmoothConfig()) is short
+    two = replace(state, transl=state.transl.expand(2, T, 3))
+    with pytest.raises(ValueError, match="one-problem"):
+        smooth_state(two, still, FPS, SmoothConfig())
+
+
+def test_smooth_tracks_with_steps_is_the_penalized_least_squares_solution():
+    rng = np.random.default_rng(6)
+    T = 25
+    x = rng.normal(size=(T, 2))
+    w = np.abs(rng.normal(size=(T - 2, 2)))
+    v = np.abs(rng.normal(size=(T - 1, 2))) * 3.0
+    D2 = np.zeros((T - 2, T))
+    for t in range(T - 2):
+        D2[t, t:t + 3] = (1.0, -2.0, 1.0)
+    D1 = np.zeros((T - 1, T))
+    for t in range(T - 1):
+        D1[t, t:t + 2] = (-1.0, 1.0)
+    got = smooth_tracks(x, w, v)
+    for d in range(2):
+        A = np.eye(T) + D2.T @ np.diag(w[:, d]) @ D2 + D1.T @ np.diag(v[:, d]) @ D1
+        assert np.allclose(got[:, d], np.linalg.solve(A, x[:, d]), atol=1e-10)
+    assert np.allclose(smooth_tracks(x, w, np.zeros_like(v)), smooth_tracks(x, w))
+
+
+def test_a_planted_foot_stays_put():
+    """A foot standing still whose noise has a slow part: with its contact frames labelled it
+    stays near its place; unlabelled joints and the other frames are smoothed as before."""
+    rng = np.random.default_rng(7)
+    T = 150
+    slow = np.cumsum(rng.normal(0.0, 0.0004, (T, 22, 3)), axis=0)  # a random walk: slow wander
+    x = np.full((T, 22, 3), 0.1) + slow + rng.normal(0.0, 0.003, (T, 22, 3))
+    contacts = np.zeros((T, 4), bool)
+    contacts[:, 0] = True  # CONTACT_INDEX[0]: the left ankle, planted all along
+    cfg = SmoothConfig()
+    free, _ = smooth_joints(x, FPS, cfg)
+    held, _ = smooth_joints(x, FPS, cfg, contacts)
+    j = CONTACT_INDEX[0]
+    speed = lambda s: float(np.linalg.norm(np.diff(s[:, j], axis=0), axis=-1).mean() * FPS)  # noqa: E731
+    assert speed(held) < 0.8 * speed(free)
+    assert speed(held) < 0.01
+    # a stronger belief in the plant holds it harder
+    firm, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.002), contacts)
+    assert speed(firm) < 0.5 * speed(held)
+    others = [k for k in range(22) if k != j]
+    assert np.allclose(held[:, others], free[:, others])
+    off, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.0), contacts)
+    assert np.allclose(off, free)
+    with pytest.raises(ValueError, match="planted_speed"):
+        SmoothConfig(planted_speed=-1.0).validate()

@@ -45,7 +45,7 @@ from smartmocap.fitting.problem import EnergyContext
 from smartmocap.fitting.resolve import resolve_cameras, set_aside_cameras
 from smartmocap.fitting.run import FitRun, StageDone, StageEvent
 from smartmocap.fitting.schedule import PRIOR_FPS, FitPlan, plan, prior_frame_step, prior_rows, stage_names
-from smartmocap.fitting.smoothing import smooth_joints
+from smartmocap.fitting.smoothing import smooth_joints, smooth_state
 from smartmocap.fitting.stages import optimize
 from smartmocap.fitting.state import State
 from smartmocap.fitting.stitch import split_state, stitch_groups, to_chunk_worlds
@@ -224,7 +224,8 @@ def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig
     """The whole sequence (its cameras just re-solved against the body: ``resolved``, the
     re-solve's info) levelled on its contacts, optimized (``cfg.final``) with the cameras re-solved
     again between further rounds (``cfg.resolve.rounds``; ``info["final_resolve"]``), fitted to its
-    own joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``) and
+    own joints smoothed (``cfg.smooth``, ``fitting/smoothing.py``; ``info["final_smoothing"]``; from its
+    parameters smoothed, ``smoothing.smooth_start``) and
     levelled again on the contacts of its final motion (the result's world; ``info["final_ground"]``).
     ``time_free (C,)``: those cameras' clock shifts are optimized with the cameras (``fitting/sync.py``;
     the fit shifts every camera's and keeps the differences, ``_fold_time_shift``)."""
@@ -243,8 +244,12 @@ def _final_stage(state: State, data: FitData, ctx: EnergyContext, cfg: FitConfig
     if cfg.smoothing.enabled and cfg.smooth.phases:
         with torch.no_grad():
             joints = state.problem(data.moving, data.K).posed(ctx, soles=False)["joints"]  # (1, T, 22, 3)
-        target, info["final_smoothing"] = smooth_joints(joints[0].cpu().numpy(), float(ctx.fps), cfg.smoothing)
+        joints_np = joints[0].cpu().numpy()
+        contacts = label_state(state, ctx, cfg.ground)[0, :joints_np.shape[0]].cpu().numpy()
+        target, info["final_smoothing"] = smooth_joints(joints_np, float(ctx.fps), cfg.smoothing, contacts)
         target_t = torch.as_tensor(target, dtype=joints.dtype, device=joints.device)[None]
+        if cfg.smoothing.smooth_start:  # the fit starts from a smooth body (fitting/smoothing.py)
+            state = smooth_state(state, joints_np, float(ctx.fps), cfg.smoothing)
         state, more = optimize(state, data, ctx, cfg.smooth, "smooth", cfg, hold, joint_target=target_t)
         reports += more
     state, info["final_ground"] = level_state(state, ctx, cfg.ground)

@@ -17,23 +17,37 @@ measured on the trajectory itself (:func:`smooth_joints`):
 - the motion: a Gaussian prior on the acceleration ``a_t = (s_{t+1} - 2 s_t + s_{t-1}) fps^2`` of
   per-axis variance ``sigma_t^2`` varying with time (:func:`motion_accel_var`: the squared
   acceleration of the trajectory low-passed by a Gaussian of ``lowpass_s`` seconds, averaged over
-  ``window_s`` seconds and the three axes);
+  ``window_s`` seconds and the three axes, less what the noise itself puts there,
+  :func:`noise_accel_gain` ``* delta_j^2``: the low-pass does not remove all of a 2-5 mm noise, and
+  on a person standing still that remainder is most of the measured acceleration);
+- a foot in contact (the fit's contact labels): between two contact frames its step gets a
+  Gaussian prior of speed std ``planted_speed``, so a planted foot stays put instead of drifting
+  with the slow part of the noise;
 
-``s = argmin sum_t |s_t - x_t|^2 / delta^2 + strength * sum_t |a_t|^2 / sigma_t^2``, one symmetric
+``s = argmin sum_t |s_t - x_t|^2 / delta^2 + strength * sum_t |a_t|^2 / sigma_t^2`` (+ the planted
+steps' term), one symmetric
 pentadiagonal solve per joint and axis (:func:`smooth_tracks`). A calm joint is smoothed hard, a
 fast one barely. The final stage then fits the body to these joints (``fit.py``, the ``smooth``
 stage: the joint target with the contact, ground and pose terms), so the body's parameters, feet
-and contacts follow.
+and contacts follow. That fit starts from the body's parameters smoothed the same way
+(:func:`smooth_state`, each frame as little as its fastest joint allows): a fit that stops short
+of its target leaves part of the distance it started from, so it must start from a smooth body,
+or the rest of the start's jitter stays in the motion (docs/DECISIONS.md).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import torch
 from scipy.linalg import solveh_banded
 from scipy.ndimage import gaussian_filter1d, uniform_filter1d
+
+from smartmocap.data.amass import CONTACT_INDEX
+from smartmocap.fitting.state import State
+from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
 
 CHI3_MEDIAN = 1.5381722
 """The median of the norm of a 3D standard Gaussian (chi distribution, 3 dof)."""
@@ -53,12 +67,23 @@ class SmoothConfig:
     """Least per-axis acceleration std (m/s^2) the prior assumes (a bound on the smoothing)."""
     strength: float = 1.0
     """Factor on the acceleration prior (1: the maximum a posteriori estimate under the measured variances)."""
+    subtract_noise: bool = True
+    """Take the measured noise's share out of the measured accelerations (module docstring; False:
+    the accelerations as measured, the smoothing of earlier versions)."""
+    planted_speed: float = 0.02
+    """Per-axis speed std (m/s) of a foot in contact that the smoothing assumes between two contact
+    frames (:func:`smooth_joints`; 0: no such prior)."""
+    smooth_start: bool = True
+    """Start the body's fit to the smoothed joints from its parameters smoothed (:func:`smooth_state`)."""
 
     def validate(self) -> None:
         for name in ("lowpass_s", "window_s", "floor_mps2", "strength"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"smoothing.{name} must be a finite number > 0 (got {v!r})")
+        v = self.planted_speed
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"smoothing.planted_speed must be a finite number >= 0 (got {v!r})")
 
 
 def joint_noise_std(joints_w: np.ndarray) -> np.ndarray:
@@ -79,10 +104,36 @@ def motion_accel_var(x: np.ndarray, fps: float, lowpass_s: float, window_s: floa
     return uniform_filter1d(a2, max(1, int(round(window_s * fps))), axis=0, mode="nearest")
 
 
-def smooth_tracks(x: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``argmin_s sum_t (s_t - x_t)^2 + sum_t w_t (s_{t+1} - 2 s_t + s_{t-1})^2`` of each column:
-    ``x (T, D)``, ``w (T - 2, D)`` >= 0 -> ``(T, D)`` (one pentadiagonal solve per column; ``T < 3``
-    comes back unchanged)."""
+def noise_accel_gain(fps: float, lowpass_s: float) -> float:
+    """What a unit white noise puts into :func:`motion_accel_var`: the per-axis variance of its
+    second difference times ``fps^2`` after the Gaussian low-pass of ``lowpass_s`` seconds
+    (1/s^4; a noise of std ``delta`` adds ``gain * delta^2``)."""
+    sigma = lowpass_s * fps
+    n = 2 * int(math.ceil(4.0 * sigma)) + 5
+    impulse = np.zeros(n)
+    impulse[n // 2] = 1.0
+    k = np.diff(gaussian_filter1d(impulse, sigma, mode="constant"), n=2) * fps**2  # the filter's taps
+    return float((k * k).sum())
+
+
+def smoothing_weights(joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The prior's weight on each joint's second differences against its data weight 1 (module
+    docstring): ``joints_w (T, J, 3)``, ``T >= 4`` -> ``(w (T - 2, J), delta (J,))``, ``w = strength
+    delta^2 / sigma_t^2 * fps^4``, ``delta`` the per-axis noise std (m)."""
+    x = np.asarray(joints_w, np.float64)
+    T, J, _ = x.shape
+    delta = joint_noise_std(x)  # (J,)
+    var = motion_accel_var(x.reshape(T, J * 3), fps, cfg.lowpass_s, cfg.window_s).reshape(T - 2, J, 3).mean(-1)
+    if cfg.subtract_noise:
+        var = var - noise_accel_gain(fps, cfg.lowpass_s) * delta**2
+    var = np.maximum(var, cfg.floor_mps2**2)  # (T-2, J) per axis
+    return cfg.strength * delta**2 / var * fps**4, delta
+
+
+def smooth_tracks(x: np.ndarray, w: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+    """``argmin_s sum_t (s_t - x_t)^2 + sum_t w_t (s_{t+1} - 2 s_t + s_{t-1})^2 + sum_t v_t (s_{t+1} - s_t)^2``
+    of each column: ``x (T, D)``, ``w (T - 2, D)`` >= 0, ``v (T - 1, D)`` >= 0 (None: 0) -> ``(T, D)``
+    (one pentadiagonal solve per column; ``T < 3`` comes back unchanged)."""
     x = np.asarray(x, np.float64)
     T = x.shape[0]
     out = x.copy()
@@ -90,7 +141,8 @@ def smooth_tracks(x: np.ndarray, w: np.ndarray) -> np.ndarray:
         return out
     for d in range(x.shape[1]):
         wd = w[:, d]
-        # I + D^T diag(w) D with D the (T-2, T) second difference (1, -2, 1), in upper band form
+        # I + D2^T diag(w) D2 + D1^T diag(v) D1, D2 the (T-2, T) second difference (1, -2, 1) and
+        # D1 the (T-1, T) first difference (-1, 1), in upper band form
         diag = np.ones(T)
         diag[:-2] += wd
         diag[1:-1] += 4.0 * wd
@@ -98,24 +150,67 @@ def smooth_tracks(x: np.ndarray, w: np.ndarray) -> np.ndarray:
         off1 = np.zeros(T - 1)
         off1[:-1] -= 2.0 * wd
         off1[1:] -= 2.0 * wd
+        if v is not None:
+            vd = v[:, d]
+            diag[:-1] += vd
+            diag[1:] += vd
+            off1 -= vd
         ab = np.zeros((3, T))
         ab[0, 2:], ab[1, 1:], ab[2] = wd, off1, diag
         out[:, d] = solveh_banded(ab, x[:, d])
     return out
 
 
-def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> tuple[np.ndarray, dict[str, float]]:
+def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, dict[str, float]]:
     """Each joint's trajectory smoothed (module docstring): ``joints_w (T, J, 3)`` -> ``(smoothed
-    (T, J, 3), info)``; ``info``: the median measured noise (mm) and the mean move (mm)."""
+    (T, J, 3), info)``; ``info``: the median measured noise (mm) and the mean move (mm).
+    ``contacts (T, 4)`` bool: the contact joints' labels (``data/amass.py`` ``CONTACT_INDEX``
+    order, ``fitting/ground.py``); between two frames in contact a joint's step gets the prior of
+    a planted foot (per-axis speed std ``cfg.planted_speed``), so a foot standing still does not
+    wander with the slow part of the noise, which no acceleration prior removes."""
     x = np.asarray(joints_w, np.float64)
     T, J, _ = x.shape
     if T < 4:
         return x.copy(), {"noise_mm": 0.0, "moved_mm": 0.0}
-    delta = joint_noise_std(x)  # (J,)
-    var = motion_accel_var(x.reshape(T, J * 3), fps, cfg.lowpass_s, cfg.window_s)
-    var = np.maximum(var.reshape(T - 2, J, 3).mean(-1), cfg.floor_mps2**2)  # (T-2, J) per axis
-    w = cfg.strength * delta**2 / var * fps**4  # (T-2, J): the prior on second differences, data weight 1
-    s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1)).reshape(T, J, 3)
+    w, delta = smoothing_weights(x, fps, cfg)  # (T-2, J), (J,)
+    v = None
+    if contacts is not None and cfg.planted_speed > 0:
+        c = np.asarray(contacts, bool)[:T]
+        both = c[1:] & c[:-1]  # (T-1, 4)
+        v = np.zeros((T - 1, J))
+        step = cfg.planted_speed / fps  # the planted step's per-axis std (m)
+        for k, j in enumerate(CONTACT_INDEX):
+            if j < J:
+                v[:, j] = both[:, k] * delta[j] ** 2 / step**2
+        v = np.repeat(v, 3, axis=1)
+    s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1), v).reshape(T, J, 3)
     return s, {"noise_mm": 1000.0 * float(np.median(delta)),
                "moved_mm": 1000.0 * float(np.linalg.norm(s - x, axis=-1).mean())}
 
+
+
+def smooth_state(state: State, joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> State:
+    """A one-problem ``state`` with its root translation, root orientation (its 6D representation,
+    made a rotation again) and pose latent smoothed, each frame by the least of its joints'
+    weights (:func:`smoothing_weights` of the state's own joints ``joints_w (T, J, 3)``): the
+    fastest joint sets how much a frame may be smoothed, since every parameter moves many joints.
+    Shape and cameras unchanged; fewer than 4 frames: ``state`` itself."""
+    T = int(state.lengths[0]) if state.lengths else state.transl.shape[1]
+    if state.transl.shape[0] != 1:
+        raise ValueError(f"smooth_state takes a one-problem state (got {state.transl.shape[0]} problems)")
+    if T < 4:
+        return state
+    w, _ = smoothing_weights(np.asarray(joints_w, np.float64)[:T], fps, cfg)
+    w_t = w.min(axis=1)  # (T-2,)
+
+    def smoothed(x: torch.Tensor) -> torch.Tensor:  # (1, L, D) -> (1, L, D), the first T frames smoothed
+        out = x.detach().clone()
+        xs = x[0, :T].detach().cpu().double().numpy()
+        s = smooth_tracks(xs, np.repeat(w_t[:, None], xs.shape[1], axis=1))
+        out[0, :T] = torch.as_tensor(s, dtype=x.dtype, device=x.device)
+        return out
+
+    d6 = smoothed(matrix_to_rot6d(state.global_orient))
+    return replace(state, transl=smoothed(state.transl), global_orient=rot6d_to_matrix(d6),
+                   pose_z=smoothed(state.pose_z))
