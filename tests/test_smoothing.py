@@ -162,11 +162,11 @@ def _state(T: int, rng: np.random.Generator) -> State:
                  t_w2c=torch.zeros(1, 2, T, 3, dtype=torch.float64), starts=[0], lengths=[T])
 
 
-def test_smooth_state_smooths_as_little_as_the_fastest_joint_allows():
+def test_smooth_state_smooths_each_frame_as_its_typical_joint_asks():
     rng = np.random.default_rng(5)
     T = 120
     state = _state(T, rng)
-    still = np.full((T, 2, 3), 0.9) + rng.normal(0.0, 0.003, (T, 2, 3))  # two calm joints
+    still = np.full((T, 5, 3), 0.9) + rng.normal(0.0, 0.003, (T, 5, 3))  # five calm joints
     out = smooth_state(state, still, FPS, SmoothConfig())
     jerk = lambda x: float(np.abs(np.diff(np.asarray(x), 3, axis=-2)).mean())  # noqa: E731
     assert jerk(out.transl[0]) < 0.1 * jerk(state.transl[0])
@@ -174,15 +174,18 @@ def test_smooth_state_smooths_as_little_as_the_fastest_joint_allows():
     R = out.global_orient[0]
     assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3, dtype=R.dtype).expand_as(R), atol=1e-10)
     assert torch.allclose(torch.linalg.det(R), torch.ones(T, dtype=R.dtype))
-    # the mean pose stays where it was; shape, cameras and the body's pose matrices are untouched
+    # the mean pose stays where it was; shape and cameras are untouched
     assert torch.allclose(out.transl.mean(1), state.transl.mean(1), atol=1e-3)
     assert out.betas is state.betas and out.R_w2c is state.R_w2c
-    # one fast joint holds every parameter: a frame is smoothed by its fastest joint
+    # one fast joint (a waving hand) of five: still smoothed; three of five: held
     t = np.arange(T) / FPS
-    wave = still.copy()
-    wave[:, 1, 0] += 0.3 * np.sin(2 * math.pi * 2.5 * t)
-    held = smooth_state(state, wave, FPS, SmoothConfig())
-    assert jerk(held.transl[0]) > 0.5 * jerk(state.transl[0])
+    wave = 0.3 * np.sin(2 * math.pi * 2.5 * t)
+    one = still.copy()
+    one[:, 4, 0] += wave
+    three = still.copy()
+    three[:, 2:, 0] += wave[:, None]
+    assert jerk(smooth_state(state, one, FPS, SmoothConfig()).transl[0]) < 0.1 * jerk(state.transl[0])
+    assert jerk(smooth_state(state, three, FPS, SmoothConfig()).transl[0]) > 0.5 * jerk(state.transl[0])
     # too short: the state itself; several problems: refused
     short = _state(3, rng)
     assert smooth_state(short, still[:3], FPS, SmoothConfig()) is short

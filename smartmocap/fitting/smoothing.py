@@ -30,7 +30,7 @@ pentadiagonal solve per joint and axis (:func:`smooth_tracks`). A calm joint is 
 fast one barely. The final stage then fits the body to these joints (``fit.py``, the ``smooth``
 stage: the joint target with the contact, ground and pose terms), so the body's parameters, feet
 and contacts follow. That fit starts from the body's parameters smoothed the same way
-(:func:`smooth_state`, each frame as little as its fastest joint allows): a fit that stops short
+(:func:`smooth_state`, each frame as its typical joint asks): a fit that stops short
 of its target leaves part of the distance it started from, so it must start from a smooth body,
 or the rest of the start's jitter stays in the motion (docs/DECISIONS.md).
 """
@@ -192,17 +192,18 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
 
 def smooth_state(state: State, joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> State:
     """A one-problem ``state`` with its root translation, root orientation (its 6D representation,
-    made a rotation again) and pose latent smoothed, each frame by the least of its joints'
-    weights (:func:`smoothing_weights` of the state's own joints ``joints_w (T, J, 3)``): the
-    fastest joint sets how much a frame may be smoothed, since every parameter moves many joints.
-    Shape and cameras unchanged; fewer than 4 frames: ``state`` itself."""
+    made a rotation again) and pose latent smoothed, each frame by the median of its joints'
+    weights (:func:`smoothing_weights` of the state's own joints ``joints_w (T, J, 3)``): every
+    parameter moves many joints, and a frame is smoothed as its typical joint asks; the fit to the
+    smoothed joints that starts here gives a fast joint (a waving hand) its detail back. Shape and
+    cameras unchanged; fewer than 4 frames: ``state`` itself."""
     T = int(state.lengths[0]) if state.lengths else state.transl.shape[1]
     if state.transl.shape[0] != 1:
         raise ValueError(f"smooth_state takes a one-problem state (got {state.transl.shape[0]} problems)")
     if T < 4:
         return state
     w, _ = smoothing_weights(np.asarray(joints_w, np.float64)[:T], fps, cfg)
-    w_t = w.min(axis=1)  # (T-2,)
+    w_t = np.median(w, axis=1)  # (T-2,)
 
     def smoothed(x: torch.Tensor) -> torch.Tensor:  # (1, L, D) -> (1, L, D), the first T frames smoothed
         out = x.detach().clone()
