@@ -147,6 +147,8 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("runs/real_pose2sim"))
     ap.add_argument("--detector-python", default=None, help="Python of an environment with mediapipe==0.10.21")
     ap.add_argument("--detect-only", action="store_true", help="stop after detection and triangulation")
+    ap.add_argument("--reuse-detections", action="store_true",
+                    help="keep <work>/seq from an earlier run (its detect_report.json) instead of detecting again")
     ap.add_argument("--min-conf", type=float, default=0.5, help="views used for the triangulation")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="fit config override KEY=VALUE")
     ap.add_argument("--overlay-frame", type=int, default=50,
@@ -161,9 +163,13 @@ def main(argv=None) -> int:
     seq_dir = a.work / "seq"
     report: dict = {}
     t0 = time.perf_counter()
-    det = detect_sequence(DetectConfig(input=a.demo / "videos", out=seq_dir, calib=calib, overwrite=True, images=True,
-                                       detector_python=a.detector_python), progress=True)
-    report["detect"] = {"wall_s": round(time.perf_counter() - t0, 2), **det}
+    if a.reuse_detections and (seq_dir / "detect_report.json").is_file():
+        det = json.loads((seq_dir / "detect_report.json").read_text())
+        report["detect"] = {"reused": str(seq_dir), **det}
+    else:
+        det = detect_sequence(DetectConfig(input=a.demo / "videos", out=seq_dir, calib=calib, overwrite=True,
+                                           images=True, detector_python=a.detector_python), progress=True)
+        report["detect"] = {"wall_s": round(time.perf_counter() - t0, 2), **det}
     seq = load_sequence(seq_dir)
     truth = read_qca(calib)
     cams = [truth[n] for n in seq.camera_names]
@@ -238,7 +244,8 @@ def main(argv=None) -> int:
                          "ratio": round(float(np.nanmedian(f) / max(np.nanmedian(t_), 1e-6)), 3)}
     report["keypoint_residuals"] = ratios
     report["keypoint_residual_ratio_max"] = max(v["ratio"] for v in ratios.values())
-    report["detect_plus_fit_wall_s"] = round(report["detect"]["wall_s"] + report["fit_wall_s"], 1)
+    if "wall_s" in report["detect"]:
+        report["detect_plus_fit_wall_s"] = round(report["detect"]["wall_s"] + report["fit_wall_s"], 1)
     report["overlay"] = str(overlay_pictures(Path(out), a.work, a.overlay_frame, seq.camera_names))
     (a.work / "report.json").write_text(json.dumps(report, indent=2))
     print(json.dumps({k: report[k] for k in ("cameras_aligned_by_joints", "joints_vs_triangulation_cm", "targets",
