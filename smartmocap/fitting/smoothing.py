@@ -77,13 +77,10 @@ class SmoothConfig:
     """Start the body's fit to the smoothed joints from its parameters smoothed (:func:`smooth_state`)."""
 
     def validate(self) -> None:
-        for name in ("lowpass_s", "window_s", "floor_mps2", "strength"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"smoothing.{name} must be a finite number > 0 (got {v!r})")
-        v = self.planted_speed
-        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"smoothing.planted_speed must be a finite number >= 0 (got {v!r})")
+        for name in ("lowpass_s", "window_s", "floor_mps2", "strength", "planted_speed"):
+            v, zero_ok = getattr(self, name), name == "planted_speed"
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or zero_ok and v == 0)):
+                raise ValueError(f"smoothing.{name} must be a finite number {'>=' if zero_ok else '>'} 0 (got {v!r})")
 
 
 def joint_noise_std(joints_w: np.ndarray) -> np.ndarray:
