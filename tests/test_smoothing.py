@@ -15,6 +15,7 @@ from smartmocap.fitting.smoothing import (
     joint_noise_std,
     motion_accel_var,
     noise_accel_gain,
+    planted_weights,
     smooth_joints,
     smooth_state,
     smooth_tracks,
@@ -230,11 +231,52 @@ def test_a_planted_foot_stays_put():
     assert speed(held) < 0.8 * speed(free)
     assert speed(held) < 0.01
     # a stronger belief in the plant holds it harder
-    firm, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.002), contacts)
+    firm, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.0005), contacts)
     assert speed(firm) < 0.5 * speed(held)
+    # the heavy tail holds a still foot harder than a Gaussian of the old default's 0.02 m/s
+    gauss, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.02, planted_dof=math.inf), contacts)
+    assert speed(held) < 0.5 * speed(gauss)
     others = [k for k in range(22) if k != j]
     assert np.allclose(held[:, others], free[:, others])
     off, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.0), contacts)
     assert np.allclose(off, free)
     with pytest.raises(ValueError, match="planted_speed"):
         SmoothConfig(planted_speed=-1.0).validate()
+    with pytest.raises(ValueError, match="planted_dof"):
+        SmoothConfig(planted_dof=0.0).validate()
+    with pytest.raises(ValueError, match="planted_iters"):
+        SmoothConfig(planted_iters=0).validate()
+
+
+def test_planted_weights_known_values():
+    """The Student-t's reweighting: full weight (dof + 1) delta^2 / (dof scale^2) at a zero step,
+    halved where the step is sqrt(dof + ...) scale, the Gaussian's delta^2 / scale^2 with dof inf."""
+    delta, scale = 0.003, 0.0001
+    w = planted_weights(np.array([0.0, scale, 10 * scale]), delta, scale, 1.0)
+    assert np.allclose(w, [2 * delta**2 / scale**2, delta**2 / scale**2, 2 * delta**2 / (101 * scale**2)])
+    w4 = planted_weights(np.array([0.0, 2 * scale]), delta, scale, 4.0)
+    assert np.allclose(w4, [5 * delta**2 / (4 * scale**2), 5 * delta**2 / (8 * scale**2)])
+    g = planted_weights(np.array([0.0, 0.1]), delta, scale, math.inf)
+    assert np.allclose(g, delta**2 / scale**2)
+
+
+def test_a_rolling_foot_labelled_in_contact_is_let_go():
+    """A foot labelled in contact that clearly moves (a toe rolling at 0.3 m/s for half a second)
+    follows its data under the heavy-tailed prior; a Gaussian of the same scale would pin it."""
+    rng = np.random.default_rng(3)
+    T = 90
+    t = np.arange(T) / FPS
+    path = np.where(t < 1.0, 0.0, np.minimum(t - 1.0, 0.5) * 0.3)  # still, then 15 cm in 0.5 s, then still
+    x = np.zeros((T, 22, 3))
+    x[:, :, 0] = path[:, None]
+    x = x + rng.normal(0.0, 0.002, x.shape)
+    contacts = np.zeros((T, 4), bool)
+    contacts[:, 1] = True  # the left toe labelled in contact all along
+    j = CONTACT_INDEX[1]
+    heavy, _ = smooth_joints(x, FPS, SmoothConfig(), contacts)
+    gauss, _ = smooth_joints(x, FPS, SmoothConfig(planted_dof=math.inf), contacts)
+    err = lambda s: float(np.abs(s[:, j, 0] - path).max())  # noqa: E731
+    assert err(heavy) < 0.03
+    assert err(gauss) > 0.05
+    still = t < 0.9  # and where it stands, it stands
+    assert float(np.abs(np.diff(heavy[still, j], axis=0)).max()) < 0.0005

@@ -21,8 +21,9 @@ measured on the trajectory itself (:func:`smooth_joints`):
   :func:`noise_accel_gain` ``* delta_j^2``: the low-pass does not remove all of a 2-5 mm noise, and
   on a person standing still that remainder is most of the measured acceleration);
 - a foot in contact (the fit's contact labels): between two contact frames its step gets a
-  Gaussian prior of speed std ``planted_speed``, so a planted foot stays put instead of drifting
-  with the slow part of the noise;
+  heavy-tailed (Student-t) prior of scale ``planted_speed``, the planted steps' law measured on
+  mocap, so a planted foot stays put instead of drifting with the slow part of the noise, and a
+  foot that rolls or pivots while labelled in contact still moves;
 
 ``s = argmin sum_t |s_t - x_t|^2 / delta^2 + strength * sum_t |a_t|^2 / sigma_t^2`` (+ the planted
 steps' term), one symmetric
@@ -70,9 +71,19 @@ class SmoothConfig:
     subtract_noise: bool = True
     """Take the measured noise's share out of the measured accelerations (module docstring; False:
     the accelerations as measured, the smoothing of earlier versions)."""
-    planted_speed: float = 0.02
-    """Per-axis speed std (m/s) of a foot in contact that the smoothing assumes between two contact
-    frames (:func:`smooth_joints`; 0: no such prior)."""
+    planted_speed: float = 0.0025
+    """Scale (m/s, per axis) of the speed of a foot in contact that the smoothing assumes between
+    two contact frames (:func:`smooth_joints`; 0: no such prior). Measured on the bundled training
+    mocap (250 clips, the fit's contact rule on the truth): the planted steps follow a Student-t of
+    0.9 degrees of freedom and scale 0.0025 m/s (median 0.26 cm/s, but 5 % above 4.6 cm/s: a
+    planted foot mostly stands still and sometimes rolls or pivots)."""
+    planted_dof: float = 1.0
+    """Degrees of freedom of that Student-t (1: Cauchy, the measured 0.9 rounded; ``.inf``: a
+    Gaussian of std ``planted_speed``). Heavy tails hold a still foot to a fraction of a millimetre
+    and let a rolling one go; solved by reweighting (``planted_iters``)."""
+    planted_iters: int = 6
+    """Reweighting rounds of the planted prior (iteratively reweighted least squares from the
+    trajectory smoothed without it; 1 with a Gaussian)."""
     smooth_start: bool = True
     """Start the body's fit to the smoothed joints from its parameters smoothed (:func:`smooth_state`)."""
 
@@ -81,6 +92,12 @@ class SmoothConfig:
             v, zero_ok = getattr(self, name), name == "planted_speed"
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 or zero_ok and v == 0)):
                 raise ValueError(f"smoothing.{name} must be a finite number {'>=' if zero_ok else '>'} 0 (got {v!r})")
+        v = self.planted_dof
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and not math.isnan(v) and v > 0):
+            raise ValueError(f"smoothing.planted_dof must be a number > 0, or .inf for a Gaussian (got {v!r})")
+        v = self.planted_iters
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"smoothing.planted_iters must be an integer >= 1 (got {v!r})")
 
 
 def joint_noise_std(joints_w: np.ndarray) -> np.ndarray:
@@ -158,33 +175,58 @@ def smooth_tracks(x: np.ndarray, w: np.ndarray, v: np.ndarray | None = None) -> 
     return out
 
 
+def planted_weights(steps: np.ndarray, delta: np.ndarray, scale: float, dof: float) -> np.ndarray:
+    """The reweighted least-squares weight of each planted step under a Student-t prior, against
+    a data weight 1: ``steps (..., D)`` the current steps (m), ``delta (D,)`` (or broadcastable) the
+    noise's per-axis std (m), ``scale`` the prior's scale (m per frame), ``dof`` its degrees of
+    freedom (``inf``: a Gaussian of std ``scale``) -> ``(..., D)``.
+
+    The data term is ``(s - x)^2 / (2 delta^2)``, the prior's ``(dof + 1) / 2 log(1 + r^2 / (dof
+    scale^2))``; its quadratic majorizer at ``r`` has the weight ``(dof + 1) / (dof scale^2 + r^2)``
+    on ``r^2 / 2``, i.e. ``delta^2 (dof + 1) / (dof scale^2 + r^2)`` against the data's 1. A still
+    foot's step (``r`` near 0) gets the full weight, a foot that clearly moves (``r >> scale``)
+    next to none."""
+    d2 = np.asarray(delta, np.float64) ** 2
+    if math.isinf(dof):
+        return np.broadcast_to(d2 / scale**2, np.shape(steps)).copy()
+    return d2 * (dof + 1.0) / (dof * scale**2 + np.asarray(steps, np.float64) ** 2)
+
+
 def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts: np.ndarray | None = None
                   ) -> tuple[np.ndarray, dict[str, float]]:
     """Each joint's trajectory smoothed (module docstring): ``joints_w (T, J, 3)`` -> ``(smoothed
     (T, J, 3), info)``; ``info``: the median measured noise (mm) and the mean move (mm).
     ``contacts (T, 4)`` bool: the contact joints' labels (``data/amass.py`` ``CONTACT_INDEX``
     order, ``fitting/ground.py``); between two frames in contact a joint's step gets the prior of
-    a planted foot (per-axis speed std ``cfg.planted_speed``), so a foot standing still does not
-    wander with the slow part of the noise, which no acceleration prior removes."""
+    a planted foot (a Student-t of scale ``cfg.planted_speed`` and ``cfg.planted_dof`` degrees of
+    freedom per axis, :func:`planted_weights`, solved by ``cfg.planted_iters`` reweighted solves
+    of the contact joints' tracks from their smoothing without it), so a foot standing still does
+    not wander with the slow part of the noise, which no acceleration prior removes, and a foot
+    that rolls while labelled in contact is let go."""
     x = np.asarray(joints_w, np.float64)
     T, J, _ = x.shape
     if T < 4:
         return x.copy(), {"noise_mm": 0.0, "moved_mm": 0.0}
     w, delta = smoothing_weights(x, fps, cfg)  # (T-2, J), (J,)
-    v = None
+    s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1)).reshape(T, J, 3)
     if contacts is not None and cfg.planted_speed > 0:
         c = np.asarray(contacts, bool)[:T]
         both = c[1:] & c[:-1]  # (T-1, 4)
-        v = np.zeros((T - 1, J))
-        step = cfg.planted_speed / fps  # the planted step's per-axis std (m)
-        for k, j in enumerate(CONTACT_INDEX):
-            if j < J:
-                v[:, j] = both[:, k] * delta[j] ** 2 / step**2
-        v = np.repeat(v, 3, axis=1)
-    s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1), v).reshape(T, J, 3)
+        feet = [(k, j) for k, j in enumerate(CONTACT_INDEX) if j < J and both[:, k].any()]
+        if feet:
+            cols = np.array([j for _, j in feet])
+            mask = np.repeat(both[:, [k for k, _ in feet]], 3, axis=1)  # (T-1, 3F) the planted steps
+            xf = x[:, cols].reshape(T, -1)  # (T, 3F)
+            wf = np.repeat(w[:, cols], 3, axis=1)
+            d_f = np.repeat(delta[cols], 3)
+            step = cfg.planted_speed / fps  # the prior's scale per frame (m)
+            r = np.zeros((T - 1, 3 * len(feet)))  # the first round weighs zero steps: a labelled foot starts planted
+            for _ in range(1 if math.isinf(cfg.planted_dof) else cfg.planted_iters):
+                sf = smooth_tracks(xf, wf, mask * planted_weights(r, d_f, step, cfg.planted_dof))  # (T, 3F)
+                r = np.diff(sf, axis=0)
+            s[:, cols] = sf.reshape(T, len(feet), 3)
     return s, {"noise_mm": 1000.0 * float(np.median(delta)),
                "moved_mm": 1000.0 * float(np.linalg.norm(s - x, axis=-1).mean())}
-
 
 
 def smooth_state(state: State, joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> State:
