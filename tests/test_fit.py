@@ -429,3 +429,35 @@ def test_a_guessed_focal_length_is_refined_by_default(ring3, tmp_path):
         assert found != pytest.approx(guess, rel=1e-4)  # refined, not kept
     off = summary["focal_px"]
     assert all(abs(off[n]["guess"] / f_true[n] - 1) > 0.05 for n in f_true)  # the guess is off
+
+
+_FIT_IN_A_PROCESS = """
+import sys, torch
+from smartmocap.fitting.config import default_fit_config
+from smartmocap.fitting.fit import fit
+torch.set_num_threads(1)
+cfg = default_fit_config(sys.argv[1], sys.argv[2], progress=False)
+for stage, iters in (("chunks", (15, 15, 30)), ("stitched", (15,)), ("final", (30, 2)), ("smooth", (3,))):
+    for ph, n in zip(getattr(cfg, stage).phases, iters):
+        ph.iters = n
+fit(cfg)
+"""
+
+
+def test_a_fit_does_not_depend_on_the_process_hash_seed(ring3, tmp_path):
+    """The same fit in two processes whose string hashes differ (PYTHONHASHSEED 1 and 3 iterate
+    {"root", "pose"} in opposite orders) gives bit-identical results: the optimizers' parameters
+    come in one fixed order (a set's order once made every run's L-BFGS round differently)."""
+    import os
+    import subprocess
+    import sys
+
+    outs = []
+    for seed in ("1", "3"):
+        out = tmp_path / f"fit_{seed}"
+        env = {**os.environ, "PYTHONHASHSEED": seed, "OMP_NUM_THREADS": "1"}
+        subprocess.run([sys.executable, "-c", _FIT_IN_A_PROCESS, str(ring3), str(out)], env=env, check=True,
+                       capture_output=True)
+        outs.append(load_result(out / "result.npz"))
+    for k in ("joints", "transl", "global_orient", "body_pose", "R_w2c", "t_w2c", "betas"):
+        assert np.array_equal(outs[0][k], outs[1][k]), k

@@ -55,11 +55,15 @@ class PhaseReport:
 
 
 def _set_trainable(problem: FitProblem, free: set[str]) -> list[torch.nn.Parameter]:
+    """The parameters of the ``free`` groups, in the problem's group order (never a set's: a set
+    of strings iterates in an order that changes with each process's hash seed, and L-BFGS's dot
+    products over the parameters in another order round differently, so the same fit gave
+    another result in every run); ``requires_grad`` set on every parameter."""
     groups = problem.groups()
     for name, params in groups.items():
         for p in params:
             p.requires_grad_(name in free)
-    return [p for name in free for p in groups.get(name, [])]
+    return [p for name, params in groups.items() if name in free for p in params]
 
 
 def _evaluate(problem: FitProblem, data, ctx: EnergyContext, phase: PhaseConfig):
