@@ -236,6 +236,7 @@ def test_a_planted_foot_stays_put():
     # the heavy tail holds a still foot harder than a Gaussian of the old default's 0.02 m/s
     gauss, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.02, planted_dof=math.inf), contacts)
     assert speed(held) < 0.5 * speed(gauss)
+    assert smooth_joints(x, FPS, cfg, contacts)[1]["planted_held"] > 0.95
     others = [k for k in range(22) if k != j]
     assert np.allclose(held[:, others], free[:, others])
     off, _ = smooth_joints(x, FPS, SmoothConfig(planted_speed=0.0), contacts)
@@ -275,6 +276,9 @@ def test_a_rolling_foot_labelled_in_contact_is_let_go():
     j = CONTACT_INDEX[1]
     heavy, _ = smooth_joints(x, FPS, SmoothConfig(), contacts)
     gauss, _ = smooth_joints(x, FPS, SmoothConfig(planted_dof=math.inf), contacts)
+    _, info = smooth_joints(x, FPS, SmoothConfig(), contacts)
+    # 89 steps labelled: the 15 of the roll (and a few at its ends) let go, the still ones held
+    assert info["planted_steps"] == T - 1 and 0.6 < info["planted_held"] < 0.9
     err = lambda s: float(np.abs(s[:, j, 0] - path).max())  # noqa: E731
     assert err(heavy) < 0.03
     assert err(gauss) > 0.05

@@ -195,7 +195,10 @@ def planted_weights(steps: np.ndarray, delta: np.ndarray, scale: float, dof: flo
 def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts: np.ndarray | None = None
                   ) -> tuple[np.ndarray, dict[str, float]]:
     """Each joint's trajectory smoothed (module docstring): ``joints_w (T, J, 3)`` -> ``(smoothed
-    (T, J, 3), info)``; ``info``: the median measured noise (mm) and the mean move (mm).
+    (T, J, 3), info)``; ``info``: the median measured noise (mm) and the mean move (mm); with
+    planted steps, how many (``planted_steps``) and the share the prior held (``planted_held``:
+    the steps where it weighs at least half its full weight on every axis, ``|step| <= sqrt(dof)
+    scale``; the rest it let go as a foot that rolls or slides).
     ``contacts (T, 4)`` bool: the contact joints' labels (``data/amass.py`` ``CONTACT_INDEX``
     order, ``fitting/ground.py``); between two frames in contact a joint's step gets the prior of
     a planted foot (a Student-t of scale ``cfg.planted_speed`` and ``cfg.planted_dof`` degrees of
@@ -209,6 +212,7 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
         return x.copy(), {"noise_mm": 0.0, "moved_mm": 0.0}
     w, delta = smoothing_weights(x, fps, cfg)  # (T-2, J), (J,)
     s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1)).reshape(T, J, 3)
+    info: dict[str, float] = {}
     if contacts is not None and cfg.planted_speed > 0:
         c = np.asarray(contacts, bool)[:T]
         both = c[1:] & c[:-1]  # (T-1, 4)
@@ -225,8 +229,11 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
                 sf = smooth_tracks(xf, wf, mask * planted_weights(r, d_f, step, cfg.planted_dof))  # (T, 3F)
                 r = np.diff(sf, axis=0)
             s[:, cols] = sf.reshape(T, len(feet), 3)
-    return s, {"noise_mm": 1000.0 * float(np.median(delta)),
-               "moved_mm": 1000.0 * float(np.linalg.norm(s - x, axis=-1).mean())}
+            held = (r**2 <= (step**2 if math.isinf(cfg.planted_dof) else cfg.planted_dof * step**2))  # (T-1, 3F)
+            held = held.reshape(T - 1, len(feet), 3).all(-1)[mask[:, ::3]]
+            info["planted_steps"], info["planted_held"] = int(held.size), round(float(held.mean()), 4)
+    info.update(noise_mm=1000.0 * float(np.median(delta)), moved_mm=1000.0 * float(np.linalg.norm(s - x, axis=-1).mean()))
+    return s, info
 
 
 def smooth_state(state: State, joints_w: np.ndarray, fps: float, cfg: SmoothConfig) -> State:
