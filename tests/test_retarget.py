@@ -10,9 +10,17 @@ import yaml
 from smartmocap.body.model import load_body_model
 from smartmocap.body.skeleton import JOINT_NAMES, PARENTS
 from smartmocap.cli.main import main
-from smartmocap.data.amass import estimate_floor, read_amass, sole_offset
+from smartmocap.data.amass import estimate_floor, read_amass, sole_heights, sole_offset
 from smartmocap.data.bvh import Bvh, motion_from_rotations, read_bvh, write_bvh
-from smartmocap.data.retarget import RetargetConfig, axes_to_zup, load_mapping, retarget
+from smartmocap.data.retarget import (
+    RetargetConfig,
+    axes_to_zup,
+    flat_foot_rotations,
+    load_mapping,
+    mapping_to_dict,
+    planted_frames,
+    retarget,
+)
 from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 
@@ -393,3 +401,82 @@ def test_direction_error_per_chain_adds_up(tmp_path, body_model):
     assert counts["spine"] == 5 and sum(counts.values()) == len(bones)  # spine1..head all mapped
     total = sum(counts[c] * res.direction_deg_chains[c] for c in CHAINS) / len(bones)
     np.testing.assert_allclose(total, res.direction_deg, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# Flat feet: a skeleton whose toe joints sit lower than the body model's
+# ---------------------------------------------------------------------------------------------
+def test_flat_foot_rotations_level_the_rest_foot_under_the_bvh_heading():
+    rest_ankle = torch.tensor([0.1, 0.07, 0.0], dtype=torch.float64)
+    rest_toe = torch.tensor([0.12, 0.03, 0.13], dtype=torch.float64)  # forward +Z, down, Y up
+    ankle = torch.tensor([[0.0, 0.0, 0.1], [1.0, 2.0, 0.1]], dtype=torch.float64)
+    toe = torch.tensor([[0.0, 0.2, 0.0], [0.9, 2.0, 0.02]], dtype=torch.float64)  # headings +Y, -X
+    G = flat_foot_rotations(ankle, toe, rest_ankle, rest_toe)
+    assert G.shape == (2, 3, 3)
+    assert torch.allclose(G @ G.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand(2, 3, 3), atol=1e-12)
+    assert torch.allclose(torch.det(G), torch.ones(2, dtype=torch.float64), atol=1e-12)
+    up = G @ torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    assert torch.allclose(up, torch.tensor([[0.0, 0, 1]] * 2, dtype=torch.float64), atol=1e-12)
+    h = torch.nn.functional.normalize(torch.tensor([0.02, 0.0, 0.13], dtype=torch.float64), dim=0)
+    heading = G @ h
+    assert torch.allclose(heading, torch.tensor([[0.0, 1, 0], [-1.0, 0, 0]], dtype=torch.float64), atol=1e-12)
+    # the rest foot's own slope is kept: its toe stays below its ankle by the rest drop
+    d = G @ (rest_toe - rest_ankle)
+    assert d[:, 2] == pytest.approx([-0.04, -0.04], abs=1e-12)
+
+
+def test_planted_frames_are_still_feet_on_the_floor():
+    n, fps = 60, 30.0
+    ankle = np.zeros((n, 3)) + [0.0, 0.0, 0.08]
+    toe = np.zeros((n, 3)) + [0.0, 0.13, 0.03]
+    ankle[20:40, 1] += np.linspace(0, 1.0, 20)  # a step: 1.5 m/s
+    toe[20:40, 1] += np.linspace(0, 1.0, 20)
+    toe[45:50, 2] += 0.10  # lifted 10 cm, still
+    ankle[45:50, 2] += 0.10
+    m = planted_frames(ankle, toe, fps)
+    assert m[:19].all() and not m[20:39].any() and not m[45:50].any() and m[51:].all()
+
+
+def _standing_bvh(body_model, toe_drop_cm, n=60, fps=30.0):
+    """SMPL's skeleton standing with level soles and swinging arms, its toe joints moved down by
+    ``toe_drop_cm`` (another skeleton's toe placement)."""
+    t = np.arange(n) / fps
+    aa = np.zeros((n, J22, 3))
+    aa[:, 16, 2] = -1.0 + 0.4 * np.sin(2 * np.pi * 0.5 * t)  # shoulders
+    aa[:, 17, 2] = 1.0 - 0.4 * np.sin(2 * np.pi * 0.5 * t)
+    aa[:, 0, 1] = 0.3
+    R = rot.axis_angle_to_matrix(torch.as_tensor(aa))
+    bvh, _ = _smpl_bvh(body_model, R, torch.zeros(n, 3, dtype=torch.float64), fps)
+    for j in (10, 11):
+        bvh.offsets[bvh.names.index(JOINT_NAMES[j])][1] -= toe_drop_cm
+    return bvh
+
+
+@pytest.mark.parametrize("flat", [False, True])
+def test_flat_feet_keep_a_standing_heel_on_the_floor(tmp_path, body_model, flat):
+    write_bvh(tmp_path / "stand.bvh", _standing_bvh(body_model, toe_drop_cm=3.0))
+    mapping = _identity_mapping(tmp_path / "smpl.yaml")
+    if flat:
+        d = yaml.safe_load(mapping.read_text())
+        mapping.write_text(yaml.safe_dump({**d, "flat_feet": True}))
+        assert load_mapping(mapping).flat_feet and mapping_to_dict(load_mapping(mapping))["flat_feet"] is True
+    out = tmp_path / "out"
+    assert main(["import-bvh", str(tmp_path / "stand.bvh"), "--mapping", str(mapping), "--out", str(out),
+                 "--threads", "1"]) == 0
+    clip = read_amass(out / "stand.npz")
+    h = sole_heights(body_model, clip.betas, clip.poses[:, :3], clip.poses[:, 3:66], clip.trans) * 100  # (N, 4) cm
+    heel, toe = np.median(h[:, [0, 2]]), np.median(h[:, [1, 3]])
+    if flat:  # the sole level: heel and toe on the floor, both feet labelled in contact
+        assert abs(heel) < 0.5 and abs(toe) < 0.5
+        assert clip.extra["contacts"].all()
+    else:  # matching the lowered toes pitches the foot toes-down: the heel 2-3 cm above the toe
+        assert heel - toe > 2.0
+
+
+def test_flat_feet_is_checked(tmp_path):
+    for value, match in (("yes", "flat_feet must be true or false"), (True, "flat_feet needs an ankle")):
+        p = tmp_path / "m.yaml"
+        p.write_text(yaml.safe_dump({"joints": {"pelvis": "Hips", "left_ankle": "Foot_L"}, "flat_feet": value}))
+        with pytest.raises(InputError, match=match):
+            load_mapping(p)
+    assert not load_mapping("cmu").flat_feet and "flat_feet" not in mapping_to_dict(load_mapping("cmu"))

@@ -14,6 +14,12 @@ blend of BVH joints) at the same place. Per clip:
    ``G_j ~ (M R_bvh_j) C_j`` over the clip; joints whose orientation positions do not observe
    (head, wrists, toes) take their parent's correction, or the root's (mapping
    ``end_correction: root``, for skeletons whose joint frames are all parallel in the zero pose).
+   With ``flat_feet: true`` (skeletons whose ankle and toe joints sit at other heights than the
+   body model's, so that the line between them has another slope) the ankles' and toes'
+   corrections are instead calibrated on the frames where the foot is planted, a planted foot
+   being flat: there the body's foot is its rest foot (sole level) turned to the BVH foot's
+   heading (:func:`flat_foot_rotations`), and the toes' positions no longer pull the foot's pitch
+   (their position weight is 0).
 4. Joint rotations (6D) and root translation of all frames at once (Adam): squared joint
    position error + ``w_orient`` * distance to the corrected BVH orientations (fixes twist and
    end joints) + ``w_prior`` * local rotation of joints without a BVH counterpart toward zero
@@ -47,6 +53,7 @@ from smartmocap.data.amass import (
     FloorConfig,
     estimate_floor,
     foot_contacts,
+    joint_speeds,
     resample_linear,
     resample_rotations,
     sole_offset,
@@ -56,6 +63,14 @@ from smartmocap.errors import InputError
 from smartmocap.geometry import rotations as rot
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
+FOOT_PAIRS = ((JOINT_INDEX["left_ankle"], JOINT_INDEX["left_foot"]), (JOINT_INDEX["right_ankle"], JOINT_INDEX["right_foot"]))
+"""(ankle, toe) SMPL joint ids of each foot."""
+PLANTED_SPEED = 0.15
+"""A foot is planted for :func:`planted_frames` when its ankle and toe move slower than this (m/s)..."""
+PLANTED_HEIGHT = 0.03
+"""... and its toe is within this (m) of the clip's toe floor (its 5th-percentile height)."""
+PLANTED_MIN_FRAMES = 5
+"""Fewer planted frames than this: the foot keeps the position-based correction."""
 PRESETS = ("bandai", "cmu")
 
 CHAINS: dict[str, tuple[str, ...]] = {
@@ -107,6 +122,11 @@ class JointMapping:
     wrists, toes): ``parent`` (their parent's, right when the BVH's joint frames follow its bones,
     as Bandai's) or ``root`` (the root's, right when every BVH joint frame is parallel to the
     world in the BVH's zero pose and SMPL's zero pose has the same end-joint frames, as CMU's)."""
+    flat_feet: bool = False
+    """Calibrate the feet on their planted frames (module docstring, step 3): for a skeleton whose
+    ankle-to-toe line slopes otherwise than the body model's (Bandai's: 40 deg when the actor
+    stands, the stand-in's 17.5 deg with its sole level), so that matching the toes' positions
+    tilts the body's planted feet toes-down and lifts its heels."""
 
     def bvh_joints(self) -> set[str]:
         return {n for t in self.targets for n in t.blend} | {t.orient for t in self.targets if t.orient}
@@ -163,7 +183,14 @@ def _mapping_from_dict(d: Any, source: Path) -> JointMapping:
     end = str(d.get("end_correction", "parent"))
     if end not in ("parent", "root"):
         raise InputError(source, f"end_correction must be 'parent' or 'root' (got {end!r})")
-    return JointMapping(str(d.get("name", source.stem)), up, units, targets, unmapped, str(source), end)
+    flat = d.get("flat_feet", False)
+    if not isinstance(flat, bool):
+        raise InputError(source, f"flat_feet must be true or false (got {flat!r})")
+    oriented, names = {t.smpl for t in targets if t.orient}, {t.smpl for t in targets}
+    if flat and not any(a in oriented and f in names for a, f in FOOT_PAIRS):
+        raise InputError(source, "flat_feet needs an ankle with an orientation and its toe joint mapped "
+                                 "(left_ankle and left_foot, or right_ankle and right_foot)")
+    return JointMapping(str(d.get("name", source.stem)), up, units, targets, unmapped, str(source), end, flat)
 
 
 def load_mapping(spec: str | Path) -> JointMapping:
@@ -189,8 +216,10 @@ def mapping_to_dict(m: JointMapping) -> dict[str, Any]:
             joints[name] = {"bvh": dict(t.blend), "weight": t.weight, "orient": t.orient}
     d = {"name": m.name, "up_axis": m.up_axis, "units_to_m": m.units_to_m, "joints": joints,
          "unmapped": list(m.unmapped)}
-    if m.end_correction != "parent":  # the default stays out (config files of earlier imports)
+    if m.end_correction != "parent":  # the defaults stay out (config files of earlier imports)
         d["end_correction"] = m.end_correction
+    if m.flat_feet:
+        d["flat_feet"] = True
     return d
 
 
@@ -334,6 +363,32 @@ def init_global_rotations(rest: Tensor, targets: Tensor, mapped: list[int]) -> T
     return torch.stack(G, -3)  # type: ignore[arg-type]
 
 
+def planted_frames(ankle_w: np.ndarray, toe_w: np.ndarray, fps: float) -> np.ndarray:
+    """The frames where a foot is planted: ``ankle_w (N, 3)``, ``toe_w (N, 3)`` world positions
+    (Z up, m) -> ``(N,)`` bool, both joints slower than :data:`PLANTED_SPEED` and the toe within
+    :data:`PLANTED_HEIGHT` of the clip's toe floor (its 5th-percentile height)."""
+    x = np.stack([ankle_w, toe_w], 1).astype(np.float64)  # (N, 2, 3)
+    slow = (joint_speeds(x, fps) < PLANTED_SPEED).all(1)
+    z = x[:, 1, 2]
+    return slow & (z - np.percentile(z, 5) < PLANTED_HEIGHT)
+
+
+def flat_foot_rotations(ankle_w: Tensor, toe_w: Tensor, rest_ankle: Tensor, rest_toe: Tensor) -> Tensor:
+    """Global rotations of a flat foot under the BVH foot's heading: ``ankle_w (N, 3)``, ``toe_w
+    (N, 3)`` world positions (Z up), ``rest_ankle (3,)``, ``rest_toe (3,)`` the body model's rest
+    joints (its Y-up body frame, sole level) -> ``(N, 3, 3)``: each maps the rest frame's up (+Y)
+    to the world's (+Z) and the rest foot's heading (ankle to toe on the ground) to the BVH's."""
+    h_r = rest_toe - rest_ankle
+    h_r = torch.nn.functional.normalize(torch.stack([h_r[0], torch.zeros_like(h_r[1]), h_r[2]]), dim=-1)
+    up_r = torch.tensor([0.0, 1.0, 0.0], dtype=h_r.dtype)
+    B_r = torch.stack([h_r, up_r, torch.linalg.cross(h_r, up_r)], -1)  # (3, 3) columns
+    h_w = toe_w - ankle_w
+    h_w = torch.nn.functional.normalize(torch.stack([h_w[:, 0], h_w[:, 1], torch.zeros_like(h_w[:, 2])], -1), dim=-1)
+    up_w = torch.tensor([0.0, 0.0, 1.0], dtype=h_w.dtype).expand_as(h_w)
+    B_w = torch.stack([h_w, up_w, torch.linalg.cross(h_w, up_w, dim=-1)], -1)  # (N, 3, 3)
+    return B_w @ B_r.T
+
+
 def local_from_global(G: Tensor) -> Tensor:
     """``(..., 22, 3, 3)`` global -> local rotations (``L_j = G_parent^T G_j``)."""
     parents = PARENTS[:NUM_BODY_JOINTS]
@@ -443,6 +498,23 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
                 p = PARENTS[p]
             if p >= 0:
                 C[j] = C[p]
+    loose: set[int] = set()  # toes whose positions no longer pull the foot
+    if mapping.flat_feet:  # a planted foot is flat: calibrate the ankle's and toe's corrections there
+        col0 = {j: k for k, j in enumerate(mapped)}
+        for a, f in FOOT_PAIRS:
+            if a not in orient_src or a not in col0 or f not in col0:
+                continue
+            wpos[col0[f]] = 0.0
+            loose.add(f)
+            m = torch.as_tensor(planted_frames(targets[:, col0[a]].double().numpy(),
+                                               targets[:, col0[f]].double().numpy(), cfg.fps))
+            if int(m.sum()) < PLANTED_MIN_FRAMES:
+                continue
+            G_flat = flat_foot_rotations(targets[m, col0[a]].double(), targets[m, col0[f]].double(),
+                                         rest[a].double(), rest[f].double())  # (P, 3, 3)
+            for j in (a, f):
+                if j in orient_src:
+                    C[j] = _project_so3((Rb64[m, orient_src[j]].transpose(-1, -2) @ G_flat).sum(0))
     oj = sorted(C)
     O_t = torch.stack([Rb64[:, orient_src[j]] @ C[j] for j in oj], 1)  # (N, |oj|, 3, 3)
     G_ws = G0.clone()
@@ -464,7 +536,7 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
     bones = mapped_bones(mapping)
     bj = torch.tensor([b[0] for b in bones], dtype=torch.long)
     bp = torch.tensor([b[1] for b in bones], dtype=torch.long)
-    bw = torch.tensor([b[2] for b in bones], dtype=dtype)
+    bw = torch.tensor([0.0 if b[0] in loose else b[2] for b in bones], dtype=dtype)
     col = {j: k for k, j in enumerate(mapped)}
     dir_t = torch.nn.functional.normalize(targets[:, [col[b[0]] for b in bones]]
                                           - targets[:, [col[b[1]] for b in bones]], dim=-1)

@@ -34,4 +34,12 @@ joints:
   left_wrist: Hand_L
   right_wrist: Hand_R
 # No counterpart (zero-rotation prior): spine1. Not used: joint_Root (a ground-level carrier).
+# Bandai's Foot and Toes joints sit higher than SMPL's ankle and foot joints (11.7 and 4.2 cm above
+# the floor when the actor stands, against the stand-in's 6.7 and 2.6 cm), so the line between
+# them slopes 40 deg where the stand-in's does 17.5: matching the toes' positions pitches the
+# body's planted feet 22 deg toes-down, heels 2.7 cm up. `flat_feet: true` calibrates the feet on
+# their planted frames instead (data/retarget.py; docs/DECISIONS.md "Flat feet"). It is off here
+# because the shipped priors and regressor were trained on this import; it becomes the default
+# with the weights retrained on it.
+flat_feet: false
 unmapped: [spine1]
