@@ -9,7 +9,8 @@ split, else its validation split: ``benchmarks/fit.py`` ``held_out``), each film
 with ``--seeds`` draws of rig and noise (``smartmocap synth``, the real noise model, BODY_25).
 Each fit is read in its own world (``smartmocap/eval/motion_quality.py``): jerk and root angular
 speed against the truth's, the largest root rotation in one frame where the truth turns < 3 deg,
-foot height and skate in the truth's contact frames, the tilt of the fitted vertical, the 95th
+foot height, foot pitch (heel against toe, against the truth's) and skate in the truth's contact
+frames, the tilt of the fitted vertical, the 95th
 percentile of the joint error against its median, W-MPJPE, seconds per frame. Per rig and variant
 the median and 90th percentile over scenes, and the share of scenes that miss each target
 (issue 19's targets, ``TARGETS`` below).
@@ -40,7 +41,7 @@ from smartmocap.synth.scene import SynthConfig, make_scene  # noqa: E402
 RIGS = ("rich", "phones", "drones", "mono-static", "mono-moving")
 MULTI_VIEW = ("rich", "phones", "drones")
 KEYS = ("jerk_ratio", "root_speed_ratio", "root_pop_deg", "contact_height_cm_median", "contact_height_cm_p90",
-        "skate_ratio", "tilt_deg", "joint_err_p95_ratio", "w_mpjpe_cm", "s_per_frame")
+        "foot_pitch_err_cm", "skate_ratio", "tilt_deg", "joint_err_p95_ratio", "w_mpjpe_cm", "s_per_frame")
 
 
 def targets(rig: str) -> dict[str, float]:
@@ -66,8 +67,8 @@ def summarize(rows: list[dict], rig: str) -> dict:
 
 def md_table(res: dict) -> str:
     cols = ("jerk_ratio", "root_speed_ratio", "root_pop_deg", "contact_height_cm_median", "contact_height_cm_p90",
-            "skate_ratio", "tilt_deg", "joint_err_p95_ratio", "w_mpjpe_cm", "s_per_frame")
-    heads = ("jerk x", "root speed x", "root pop deg", "contact height cm", "contact height p90 cm", "skate x",
+            "foot_pitch_err_cm", "skate_ratio", "tilt_deg", "joint_err_p95_ratio", "w_mpjpe_cm", "s_per_frame")
+    heads = ("jerk x", "root speed x", "root pop deg", "contact height cm", "contact height p90 cm", "foot pitch err cm", "skate x",
              "tilt deg", "p95/median", "W-MPJPE cm", "s/frame")
     lines = ["| rig | variant | scenes | " + " | ".join(heads) + " |", "|" + "---|" * (3 + len(cols))]
     for rig, variants in res["summary"].items():

@@ -9,6 +9,7 @@ import torch
 from smartmocap.body.model import load_body_model
 from smartmocap.errors import InputError
 from smartmocap.eval import metrics as M
+from smartmocap.eval import motion_quality as MQ
 from smartmocap.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from smartmocap.io.results import load_result
 from smartmocap.synth.scene import SynthConfig, make_scene
@@ -324,3 +325,50 @@ def test_canonical_frame_puts_the_anchor_pelvis_over_the_origin_facing_y(truth):
     assert fwd[0] == pytest.approx(0.0, abs=1e-9) and fwd[1] > 0
     np.testing.assert_allclose(c.centers, M.camera_centers(c.R_w2c, truth["t_w2c"]
                                                            - np.einsum("ctij,j->cti", c.R_w2c, c.t)), atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# The motion-quality report (eval/motion_quality.py, benchmarks/motion_quality.py)
+# ---------------------------------------------------------------------------------------------
+def test_foot_pitch_error_known_values():
+    T = 6
+    h_true = np.zeros((T, 4))
+    h_fit = np.zeros((T, 4))
+    h_fit[:, 0], h_fit[:, 1] = 0.02, -0.01  # left heel 2 cm up, toe 1 cm down: 3 cm more pitch
+    contact = np.zeros((T, 4), bool)
+    contact[:4, 1] = True  # the left toe planted in 4 frames, the right never
+    assert MQ.foot_pitch_err_cm(h_fit, h_true, contact) == pytest.approx(3.0)
+    contact[:, 3] = True  # the right foot, pitched as the truth's, in all 6: median of 4 x 3 and 6 x 0
+    assert MQ.foot_pitch_err_cm(h_fit, h_true, contact) == pytest.approx(0.0)
+    assert np.isnan(MQ.foot_pitch_err_cm(h_fit, h_true, np.zeros((T, 4), bool)))
+
+
+def test_motion_report_of_the_truth_is_the_truth(truth, body_model):
+    r = MQ.motion_report(truth, truth, body_model)
+    assert r["jerk_ratio"] == pytest.approx(1.0) and r["root_speed_ratio"] == pytest.approx(1.0)
+    assert r["tilt_deg"] == pytest.approx(0.0, abs=1e-4) and r["w_mpjpe_cm"] == pytest.approx(0.0, abs=1e-4)
+    assert r["skate_cm_s"] == pytest.approx(r["skate_true_cm_s"])
+    assert r["contact_height_cm_median"] == pytest.approx(r["contact_height_true_cm_median"])
+    assert r["foot_pitch_err_cm"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_motion_report_reads_a_tilted_world_and_a_pitched_foot(truth, body_model):
+    R = _rot([np.radians(2.0), 0.0, 0.0])  # the whole motion turned 2 deg about the world X
+    rest_pelvis = body_model.rest_joints(torch.as_tensor(truth["betas"], dtype=body_model.v_template.dtype))[0]
+    rest_pelvis = rest_pelvis.double().numpy()
+    est = _copy(truth)
+    est["joints"] = truth["joints"] @ R.T
+    est["global_orient"] = matrix_to_axis_angle(torch.as_tensor(R @ _rot(truth["global_orient"]))).numpy()
+    est["transl"] = (truth["transl"] + rest_pelvis) @ R.T - rest_pelvis  # the root pivots at its rest joint
+    r = MQ.motion_report(est, truth, body_model)
+    assert r["tilt_deg"] == pytest.approx(2.0, abs=0.01)
+    assert r["w_mpjpe_cm"] == pytest.approx(0.0, abs=1e-3) and r["jerk_ratio"] == pytest.approx(1.0, abs=1e-6)
+
+    pitched = _copy(truth)
+    bp = pitched["body_pose"].reshape(len(truth["body_pose"]), -1, 3)  # a view of the copy
+    tilt = _rot([np.radians(15.0), 0.0, 0.0])
+    for a in (6, 7):  # the ankles (SMPL joints 7, 8): 15 deg more about their left-right axis
+        bp[:, a] = matrix_to_axis_angle(torch.as_tensor(_rot(bp[:, a]) @ tilt)).numpy()
+    pitched["body_pose"] = bp.reshape(truth["body_pose"].shape)
+    err = MQ.motion_report(pitched, truth, body_model)["foot_pitch_err_cm"]
+    assert err > 1.5

@@ -19,6 +19,9 @@ worlds related (:func:`smartmocap.eval.world.world_alignment`).
   ``|h|`` of the lowest sole vertex under that contact joint (``data/amass.py`` ``sole_heights``),
   how far a planted foot floats above or sinks into the floor the user sees;
   ``contact_height_true_cm_median`` the truth's own (its feet are not always flat when planted);
+- ``foot_pitch_err_cm``: in the truth's toe-contact samples, the median of ``|(heel - toe)_fit -
+  (heel - toe)_truth|``, the heights (cm) of the foot's lowest heel and toe sole vertices: whether a
+  planted foot is pitched as the person's is (a prior that holds feet toes-down shows here);
 - ``skate_ratio``: mean horizontal speed of the fit's foot joints in those samples over the
   truth's (a floor of 1 cm/s on the truth's so a perfectly planted truth does not divide by 0);
 - ``tilt_deg``: the angle between the fit's vertical and the truth's (the rotation of the world
@@ -67,6 +70,17 @@ def tilt_deg(R_align: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(z[2] / np.linalg.norm(z), -1.0, 1.0))))
 
 
+def foot_pitch_err_cm(h_fit: np.ndarray, h_true: np.ndarray, contact: np.ndarray) -> float:
+    """``h_fit``, ``h_true (T, 4)`` sole heights (m; left heel, left toe, right heel, right toe,
+    ``data/amass.py`` ``sole_heights``), ``contact (T, 4)`` the truth's labels -> the median (cm)
+    over the frames where a foot's toe is in contact of ``|(heel - toe)_fit - (heel - toe)_truth|``
+    (NaN without such a frame)."""
+    d = [(h_fit[contact[:, t], h] - h_fit[contact[:, t], t]) - (h_true[contact[:, t], h] - h_true[contact[:, t], t])
+         for h, t in ((0, 1), (2, 3))]
+    d = np.abs(np.concatenate(d)) * 100.0
+    return float(np.median(d)) if d.size else float("nan")
+
+
 def _horizontal_speed_cm_s(x: np.ndarray, fps: float) -> np.ndarray:
     """``x (T, F, 3)`` -> ``(T, F)`` horizontal speed (cm/s), forward differences, the last repeated."""
     v = np.linalg.norm(np.diff(x[..., :2], axis=0), axis=-1) * fps * 100.0
@@ -102,12 +116,14 @@ def motion_report(est: Mapping[str, Any], gt: Mapping[str, Any], body_model, ski
         dz = np.abs(h_fit[contact]) * 100.0
         out["contact_height_cm_median"] = float(np.median(dz))
         out["contact_height_cm_p90"] = float(np.percentile(dz, 90))
+        out["foot_pitch_err_cm"] = foot_pitch_err_cm(h_fit, h_true, contact)
         skate_e = _horizontal_speed_cm_s(fe, fps)[contact].mean()
         skate_t = _horizontal_speed_cm_s(ft, fps)[contact].mean()
         out["skate_cm_s"], out["skate_true_cm_s"] = float(skate_e), float(skate_t)
         out["skate_ratio"] = float(skate_e / max(skate_t, SKATE_FLOOR_CM_S))
     else:
-        for k in ("contact_height_cm_median", "contact_height_cm_p90", "contact_height_true_cm_median", "skate_cm_s",
+        for k in ("contact_height_cm_median", "contact_height_cm_p90", "contact_height_true_cm_median", "foot_pitch_err_cm",
+                  "skate_cm_s",
                   "skate_true_cm_s", "skate_ratio"):
             out[k] = float("nan")
     s, R, t = world_alignment(je, jt)
