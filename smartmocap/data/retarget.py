@@ -389,6 +389,33 @@ def flat_foot_rotations(ankle_w: Tensor, toe_w: Tensor, rest_ankle: Tensor, rest
     return B_w @ B_r.T
 
 
+def flat_foot_corrections(targets: Tensor, Rb: Tensor, rest: Tensor, col: dict[int, int],
+                          orient_src: dict[int, int], fps: float) -> tuple[dict[int, Tensor], set[int]]:
+    """The rest-offset corrections of ``flat_feet`` (module docstring, step 3): ``targets (N, M,
+    3)`` the mapped world targets, ``Rb (N, Jb, 3, 3)`` the BVH's global rotations, ``rest (22,
+    3)`` the body's rest joints, ``col`` SMPL joint -> target column, ``orient_src`` SMPL joint ->
+    BVH joint of its orientation -> ``({joint: C (3, 3)}`` for the ankles and toes of the feet
+    with enough planted frames, ``{toe}`` of every foot whose position no longer pulls its pitch).
+    On the planted frames (:func:`planted_frames`) the ankle's and toe's global rotations are
+    those of a flat foot (:func:`flat_foot_rotations`), so each correction is the rotation nearest
+    to the mean of ``Rb^T G_flat`` there."""
+    C: dict[int, Tensor] = {}
+    loose: set[int] = set()
+    for a, f in FOOT_PAIRS:
+        if a not in orient_src or a not in col or f not in col:
+            continue
+        loose.add(f)
+        ankle, toe = targets[:, col[a]], targets[:, col[f]]  # (N, 3)
+        m = torch.as_tensor(planted_frames(ankle.numpy(), toe.numpy(), fps))
+        if int(m.sum()) < PLANTED_MIN_FRAMES:
+            continue
+        G_flat = flat_foot_rotations(ankle[m], toe[m], rest[a], rest[f])  # (P, 3, 3)
+        for j in (a, f):
+            if j in orient_src:
+                C[j] = _project_so3((Rb[m, orient_src[j]].transpose(-1, -2) @ G_flat).sum(0))
+    return C, loose
+
+
 def local_from_global(G: Tensor) -> Tensor:
     """``(..., 22, 3, 3)`` global -> local rotations (``L_j = G_parent^T G_j``)."""
     parents = PARENTS[:NUM_BODY_JOINTS]
@@ -498,23 +525,13 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
                 p = PARENTS[p]
             if p >= 0:
                 C[j] = C[p]
+    col = {j: k for k, j in enumerate(mapped)}
     loose: set[int] = set()  # toes whose positions no longer pull the foot
-    if mapping.flat_feet:  # a planted foot is flat: calibrate the ankle's and toe's corrections there
-        col0 = {j: k for k, j in enumerate(mapped)}
-        for a, f in FOOT_PAIRS:
-            if a not in orient_src or a not in col0 or f not in col0:
-                continue
-            wpos[col0[f]] = 0.0
-            loose.add(f)
-            m = torch.as_tensor(planted_frames(targets[:, col0[a]].double().numpy(),
-                                               targets[:, col0[f]].double().numpy(), cfg.fps))
-            if int(m.sum()) < PLANTED_MIN_FRAMES:
-                continue
-            G_flat = flat_foot_rotations(targets[m, col0[a]].double(), targets[m, col0[f]].double(),
-                                         rest[a].double(), rest[f].double())  # (P, 3, 3)
-            for j in (a, f):
-                if j in orient_src:
-                    C[j] = _project_so3((Rb64[m, orient_src[j]].transpose(-1, -2) @ G_flat).sum(0))
+    if mapping.flat_feet:
+        flat_C, loose = flat_foot_corrections(targets.double(), Rb64, rest.double(), col, orient_src, cfg.fps)
+        C.update(flat_C)
+        for f in loose:
+            wpos[col[f]] = 0.0
     oj = sorted(C)
     O_t = torch.stack([Rb64[:, orient_src[j]] @ C[j] for j in oj], 1)  # (N, |oj|, 3, 3)
     G_ws = G0.clone()
@@ -537,7 +554,6 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
     bj = torch.tensor([b[0] for b in bones], dtype=torch.long)
     bp = torch.tensor([b[1] for b in bones], dtype=torch.long)
     bw = torch.tensor([0.0 if b[0] in loose else b[2] for b in bones], dtype=dtype)
-    col = {j: k for k, j in enumerate(mapped)}
     dir_t = torch.nn.functional.normalize(targets[:, [col[b[0]] for b in bones]]
                                           - targets[:, [col[b[1]] for b in bones]], dim=-1)
 

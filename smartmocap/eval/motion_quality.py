@@ -122,9 +122,8 @@ def motion_report(est: Mapping[str, Any], gt: Mapping[str, Any], body_model, ski
         out["skate_cm_s"], out["skate_true_cm_s"] = float(skate_e), float(skate_t)
         out["skate_ratio"] = float(skate_e / max(skate_t, SKATE_FLOOR_CM_S))
     else:
-        for k in ("contact_height_cm_median", "contact_height_cm_p90", "contact_height_true_cm_median", "foot_pitch_err_cm",
-                  "skate_cm_s",
-                  "skate_true_cm_s", "skate_ratio"):
+        for k in ("contact_height_cm_median", "contact_height_cm_p90", "contact_height_true_cm_median",
+                  "foot_pitch_err_cm", "skate_cm_s", "skate_true_cm_s", "skate_ratio"):
             out[k] = float("nan")
     s, R, t = world_alignment(je, jt)
     out["tilt_deg"] = tilt_deg(R)

@@ -82,8 +82,8 @@ class SmoothConfig:
     Gaussian of std ``planted_speed``). Heavy tails hold a still foot to a fraction of a millimetre
     and let a rolling one go; solved by reweighting (``planted_iters``)."""
     planted_iters: int = 6
-    """Reweighting rounds of the planted prior (iteratively reweighted least squares from the
-    trajectory smoothed without it; 1 with a Gaussian)."""
+    """Reweighting rounds of the planted prior (iteratively reweighted least squares from a
+    planted start, every labelled step weighed as zero; 1 with a Gaussian)."""
     smooth_start: bool = True
     """Start the body's fit to the smoothed joints from its parameters smoothed (:func:`smooth_state`)."""
 
@@ -203,7 +203,7 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
     order, ``fitting/ground.py``); between two frames in contact a joint's step gets the prior of
     a planted foot (a Student-t of scale ``cfg.planted_speed`` and ``cfg.planted_dof`` degrees of
     freedom per axis, :func:`planted_weights`, solved by ``cfg.planted_iters`` reweighted solves
-    of the contact joints' tracks from their smoothing without it), so a foot standing still does
+    of the contact joints' tracks from a planted start), so a foot standing still does
     not wander with the slow part of the noise, which no acceleration prior removes, and a foot
     that rolls while labelled in contact is let go."""
     x = np.asarray(joints_w, np.float64)
