@@ -93,6 +93,9 @@ def test_library_errors_name_its_arguments(tmp_path, body_model):
         import_bvh(src / "short.bvh", tmp_path / "o2", "bandai", body_model, _fast_cfg())
     with pytest.raises(InputError, match=r"^workers must be at least 1 \(got 0\)$"):
         import_bvh(src, tmp_path / "o3", "bandai", body_model, _fast_cfg(workers=0))
+    with pytest.raises(InputError, match=r"^retarget.lr_final must be positive and at most retarget.lr \(0.01\) \(got 0.1\)$"):
+        import_bvh(src, tmp_path / "o3", "bandai", body_model,
+                   BvhImportConfig(retarget=RetargetConfig(pose_iters=20, shape_iters=20, lr_final=0.1)))
     with pytest.raises(InputError, match="exclude each other"):
         import_bvh(src, out, "bandai", body_model, _fast_cfg(), overwrite=True, resume=True)
     assert not (tmp_path / "o2").exists() and not (tmp_path / "o3").exists()

@@ -11,7 +11,7 @@ from smartmocap.body.model import load_body_model
 from smartmocap.body.skeleton import JOINT_NAMES, PARENTS
 from smartmocap.cli.main import main
 from smartmocap.data.amass import estimate_floor, read_amass, sole_heights, sole_offset
-from smartmocap.data.bvh import Bvh, motion_from_rotations, read_bvh, write_bvh
+from smartmocap.data.bvh import Bvh, bvh_positions, motion_from_rotations, read_bvh, write_bvh
 from smartmocap.data.retarget import (
     RetargetConfig,
     axes_to_zup,
@@ -480,3 +480,38 @@ def test_flat_feet_is_checked(tmp_path):
         with pytest.raises(InputError, match=match):
             load_mapping(p)
     assert not load_mapping("cmu").flat_feet and "flat_feet" not in mapping_to_dict(load_mapping("cmu"))
+
+
+def _jerk(joints, fps):
+    """Median joint jerk (m/s^3) of ``joints (N, J, 3)``."""
+    return float(np.median(np.linalg.norm(np.diff(joints, n=3, axis=0), axis=-1)) * fps ** 3)
+
+
+@pytest.mark.parametrize("fixed_rate", [False, True])
+def test_an_unmapped_joint_does_not_make_the_import_jitter(tmp_path, body_model, fixed_rate):
+    """A person swaying slowly, on another skeleton (bone lengths 0.8-1.2x, offsets moved by ~2 cm),
+    spine1 unmapped as in the bandai preset. Adam at a fixed rate keeps stepping ~lr around each
+    frame's optimum, the weakly held spine1 most: 34 m/s^3 of jerk on a motion of 0.5. The decayed
+    rate (the default) ends the fit at rest: 3.4."""
+    n, fps = 90, 30.0
+    g = np.random.default_rng(0)
+    t = np.arange(n) / fps
+    aa = 0.08 * np.sin(2 * np.pi * g.uniform(0.2, 0.5, (J22, 3)) * t[:, None, None] + g.uniform(0, 2 * np.pi, (J22, 3)))
+    bvh, _ = _smpl_bvh(body_model, rot.axis_angle_to_matrix(torch.as_tensor(aa)), torch.zeros(n, 3, dtype=torch.float64), fps)
+    g = np.random.default_rng(1)
+    bvh.offsets[1:] = bvh.offsets[1:] * g.uniform(0.8, 1.2, (len(bvh.offsets) - 1, 1)) + g.normal(0, 2.0, bvh.offsets[1:].shape)
+    write_bvh(tmp_path / "sway.bvh", bvh)
+    mapping = _identity_mapping(tmp_path / "smpl.yaml")
+    d = yaml.safe_load(mapping.read_text())
+    del d["joints"]["spine1"]
+    mapping.write_text(yaml.safe_dump({**d, "unmapped": ["spine1"]}))
+    args = ["--set", "retarget.lr_final=0.01"] if fixed_rate else []
+    assert main(["import-bvh", str(tmp_path / "sway.bvh"), "--mapping", str(mapping), "--out", str(tmp_path / "out"),
+                 "--threads", "1", *args]) == 0
+    joints, _ = _clip_joints(body_model, tmp_path / "out" / "sway.npz")
+    source = read_bvh(tmp_path / "sway.bvh")
+    assert _jerk(bvh_positions(source)[0].numpy() * 0.01, fps) < 1.0
+    if fixed_rate:
+        assert _jerk(joints, fps) > 15.0
+    else:
+        assert _jerk(joints, fps) < 6.0

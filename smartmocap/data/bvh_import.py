@@ -82,6 +82,7 @@ class BvhImportConfig:
                   ("retarget.shape_iters", r.shape_iters, r.shape_iters >= 0, "at least 0"),
                   ("retarget.pose_iters", r.pose_iters, r.pose_iters >= 0, "at least 0"),
                   ("retarget.lr", r.lr, r.lr > 0, "positive"),
+                  ("retarget.lr_final", r.lr_final, 0 < r.lr_final <= r.lr, f"positive and at most retarget.lr ({r.lr})"),
                   ("min_frames", self.min_frames, self.min_frames >= 1, "at least 1"),
                   ("workers", self.workers, self.workers >= 1, "at least 1"),
                   ("threads", self.threads, self.threads is None or self.threads >= 1, "at least 1 (or null)")]

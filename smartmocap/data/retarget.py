@@ -246,7 +246,13 @@ class RetargetConfig:
     pose_iters: int = 250
     """Adam iterations of the pose fit."""
     lr: float = 0.01
-    """Adam learning rate of the pose fit (6D and translation)."""
+    """Adam learning rate of the pose fit (6D and translation) at its first iteration."""
+    lr_final: float = 1e-4
+    """Adam learning rate at the pose fit's last iteration (decayed geometrically from ``lr``).
+    Adam's steps stay about ``lr`` long however small the gradient, so at a fixed rate every frame
+    keeps stepping around its optimum on its own, which is frame-to-frame jitter: at 0.01 to the
+    end, 250 iterations gave imported clips 3-4x the joint jerk of the BVH's own joints
+    (docs/DECISIONS.md "Retargeting jitter"). ``lr_final = lr``: the fixed rate of earlier versions."""
     w_orient: float = 1e-3
     """Weight of the squared Frobenius distance to the corrected BVH global rotations."""
     w_prior: float = 1e-3
@@ -575,7 +581,10 @@ def retarget(bvh: Bvh, mapping: JointMapping, body_model: Any, cfg: RetargetConf
             loss = loss + cfg.w_smooth * (acc ** 2).sum() / n
         return loss, J
 
-    for _ in range(cfg.pose_iters):
+    decay = (cfg.lr_final / cfg.lr) ** (1.0 / max(cfg.pose_iters - 1, 1))
+    for it in range(cfg.pose_iters):
+        for group in opt.param_groups:
+            group["lr"] = cfg.lr * decay ** it
         opt.zero_grad()
         loss, _ = objective()
         loss.backward()
