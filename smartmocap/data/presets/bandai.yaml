@@ -38,8 +38,8 @@ joints:
 # the floor when the actor stands, against the stand-in's 6.7 and 2.6 cm), so the line between
 # them slopes 40 deg where the stand-in's does 17.5: matching the toes' positions pitches the
 # body's planted feet 22 deg toes-down, heels 2.7 cm up. `flat_feet: true` calibrates the feet on
-# their planted frames instead (data/retarget.py; docs/DECISIONS.md "Flat feet"): the planted
-# heels come down to the floor with the toes. The shipped priors and regressor are trained on
-# this import; `flat_feet: false` gives the pitched import of earlier versions.
-flat_feet: true
+# their planted frames instead (data/retarget.py; docs/DECISIONS.md "Flat feet"). It is off here
+# because the shipped priors and regressor were trained on this import; it becomes the default
+# with the weights retrained on it.
+flat_feet: false
 unmapped: [spine1]
