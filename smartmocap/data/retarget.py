@@ -251,7 +251,7 @@ class RetargetConfig:
     """Adam learning rate at the pose fit's last iteration (decayed geometrically from ``lr``).
     Adam's steps stay about ``lr`` long however small the gradient, so at a fixed rate every frame
     keeps stepping around its optimum on its own, which is frame-to-frame jitter: at 0.01 to the
-    end, 250 iterations gave imported clips 3-4x the joint jerk of the BVH's own joints
+    end, 250 iterations gave imported clips 2-5x the joint jerk of the BVH's own joints
     (docs/DECISIONS.md "Retargeting jitter"). ``lr_final = lr``: the fixed rate of earlier versions."""
     w_orient: float = 1e-3
     """Weight of the squared Frobenius distance to the corrected BVH global rotations."""
