@@ -76,23 +76,36 @@ def test_smooth_tracks_is_the_penalized_least_squares_solution():
     assert np.array_equal(smooth_tracks(x[:2], w[:0]), x[:2])
 
 
+def _calm_and_swing(hz: float) -> np.ndarray:
+    """``(300, 2, 3)``: a standing person's hip and a hand swinging 15 cm at ``hz``."""
+    t = np.arange(300) / FPS
+    calm = np.stack([0.01 * np.sin(2 * math.pi * 0.3 * t), 0 * t, 0.9 + 0 * t], -1)
+    fast = np.stack([0.15 * np.sin(2 * math.pi * hz * t), 0.05 * np.cos(2 * math.pi * hz * t), 0.1 + 0 * t], -1)
+    return np.stack([calm, fast], 1)
+
+
 def test_smooth_joints_adapts_to_the_motion():
     """A calm joint is smoothed hard, a fast one kept: both nearer the truth than the noisy input."""
     rng = np.random.default_rng(1)
-    t = np.arange(300) / FPS
-    calm = np.stack([0.01 * np.sin(2 * math.pi * 0.3 * t), 0 * t, 0.9 + 0 * t], -1)  # a standing person's hip
-    fast = np.stack([0.15 * np.sin(2 * math.pi * 3.0 * t), 0.05 * np.cos(2 * math.pi * 3.0 * t), 0.1 + 0 * t], -1)
-    truth = np.stack([calm, fast], 1)  # (T, 2, 3)
+    truth = _calm_and_swing(2.5)  # (T, 2, 3)
     noise = rng.normal(0.0, 0.004, truth.shape)
     out, info = smooth_joints(truth + noise, FPS, SmoothConfig())
     err_in = [_rms(noise[:, j]) for j in range(2)]
     err_out = [_rms(out[:, j] - truth[:, j]) for j in range(2)]
-    assert err_out[0] < 0.4 * err_in[0]
-    assert err_out[1] < 0.9 * err_in[1]
-    assert np.sqrt(2) * _rms(out[:, 1, 0]) == pytest.approx(0.15, rel=0.05)  # the fast swing kept
+    assert err_out[0] < 0.25 * err_in[0]
+    assert err_out[1] < 0.8 * err_in[1]
+    assert np.sqrt(2) * _rms(out[:, 1, 0]) == pytest.approx(0.15, rel=0.03)  # the fast swing kept
     jerk = lambda x: _rms(np.diff(x, 3, axis=0))  # noqa: E731
     assert jerk(out[:, 0]) < 0.1 * jerk(noise[:, 0])
     assert info["noise_mm"] == pytest.approx(4.0, rel=0.4) and info["moved_mm"] > 0
+    # the low-pass's limit (docs/DECISIONS.md "The smoothing's low-pass"): a 3 Hz swing comes out as
+    # noisy as it went in and 5 % flatter; 0.05 s, the earlier low-pass, kept it better
+    truth3 = _calm_and_swing(3.0)
+    at3, _ = smooth_joints(truth3 + noise, FPS, SmoothConfig())
+    assert _rms(at3[:, 1] - truth3[:, 1]) < 1.05 * err_in[1]
+    assert np.sqrt(2) * _rms(at3[:, 1, 0]) == pytest.approx(0.15, rel=0.06)
+    narrow, _ = smooth_joints(truth3 + noise, FPS, SmoothConfig(lowpass_s=0.05))
+    assert _rms(narrow[:, 1] - truth3[:, 1]) < 0.85 * err_in[1]
     # stronger: smoother; too short: unchanged
     harder, _ = smooth_joints(truth + noise, FPS, SmoothConfig(strength=100.0))
     assert jerk(harder[:, 1]) < jerk(out[:, 1])
@@ -136,9 +149,9 @@ def test_smoothing_weights_subtract_the_noise():
     several times stronger than without it, where the noise reads as motion."""
     rng = np.random.default_rng(4)
     x = np.full((300, 1, 3), 0.9) + rng.normal(0.0, 0.003, (300, 1, 3))
-    cfg = SmoothConfig()
+    cfg = SmoothConfig(lowpass_s=0.05)  # a narrow low-pass, which lets much of the noise through
     w, delta = smoothing_weights(x, FPS, cfg)
-    w_raw, _ = smoothing_weights(x, FPS, SmoothConfig(subtract_noise=False))
+    w_raw, _ = smoothing_weights(x, FPS, replace(cfg, subtract_noise=False))
     assert w.shape == (298, 1) and delta[0] == pytest.approx(0.003, rel=0.1)
     floor_w = delta[0] ** 2 / cfg.floor_mps2**2 * FPS**4
     assert w.max() == pytest.approx(floor_w, rel=1e-9) and np.isclose(w, floor_w).mean() > 0.3
@@ -147,7 +160,7 @@ def test_smoothing_weights_subtract_the_noise():
     t = np.arange(300) / FPS
     fast = np.stack([0.15 * np.sin(2 * math.pi * 2.0 * t), 0 * t, 0 * t], -1)[:, None] + rng.normal(0.0, 0.003, (300, 1, 3))
     wf, _ = smoothing_weights(fast, FPS, cfg)
-    wf_raw, _ = smoothing_weights(fast, FPS, SmoothConfig(subtract_noise=False))
+    wf_raw, _ = smoothing_weights(fast, FPS, replace(cfg, subtract_noise=False))
     assert np.median(wf) < 0.01 * floor_w
     assert np.median(wf) == pytest.approx(np.median(wf_raw), rel=0.05)
 
@@ -186,7 +199,7 @@ def test_smooth_state_smooths_each_frame_as_its_typical_joint_asks():
     three = still.copy()
     three[:, 2:, 0] += wave[:, None]
     assert jerk(smooth_state(state, one, FPS, SmoothConfig()).transl[0]) < 0.1 * jerk(state.transl[0])
-    assert jerk(smooth_state(state, three, FPS, SmoothConfig()).transl[0]) > 0.5 * jerk(state.transl[0])
+    assert jerk(smooth_state(state, three, FPS, SmoothConfig()).transl[0]) > 0.4 * jerk(state.transl[0])
     # too short: the state itself; several problems: refused
     short = _state(3, rng)
     assert smooth_state(short, still[:3], FPS, SmoothConfig()) is short

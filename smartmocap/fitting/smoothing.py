@@ -19,7 +19,9 @@ measured on the trajectory itself (:func:`smooth_joints`):
   acceleration of the trajectory low-passed by a Gaussian of ``lowpass_s`` seconds, averaged over
   ``window_s`` seconds and the three axes, less what the noise itself puts there,
   :func:`noise_accel_gain` ``* delta_j^2``: the low-pass does not remove all of a 2-5 mm noise, and
-  on a person standing still that remainder is most of the measured acceleration);
+  on a person standing still that remainder is most of the measured acceleration; the fitted
+  joints' error is not white but mostly between 1 and 6 Hz, which the low-pass must hold back
+  too, so it is 0.075 s wide, at the cost of smoothing motion faster than about 3 Hz a little);
 - a foot in contact (the fit's contact labels): between two contact frames its step gets a
   heavy-tailed (Student-t) prior of scale ``planted_speed``, the planted steps' law measured on
   mocap, so a planted foot stays put instead of drifting with the slow part of the noise, and a
@@ -60,8 +62,13 @@ class SmoothConfig:
 
     enabled: bool = True
     """Smooth the final motion (False: the optimizer's motion as it is)."""
-    lowpass_s: float = 0.05
-    """Width (Gaussian std, seconds) of the low-passed motion on which the accelerations are measured."""
+    lowpass_s: float = 0.075
+    """Width (Gaussian std, seconds) of the low-passed motion on which the accelerations are
+    measured. The fitted joints' error is not white: most of it lies between 1 and 6 Hz, and a
+    narrower low-pass counts it as motion (calm joints are smoothed too little); a wider one
+    underestimates fast motion's accelerations (a punch is smoothed too much). 0.075 s was chosen
+    on development scenes of training clips (docs/DECISIONS.md "The smoothing's low-pass"); 0.05,
+    the value of earlier versions."""
     window_s: float = 0.5
     """Length (seconds) of the window over which the squared accelerations are averaged."""
     floor_mps2: float = 0.1
