@@ -106,6 +106,7 @@ def test_smooth_joints_adapts_to_the_motion():
     assert np.sqrt(2) * _rms(at3[:, 1, 0]) == pytest.approx(0.15, rel=0.06)
     narrow, _ = smooth_joints(truth3 + noise, FPS, SmoothConfig(lowpass_s=0.05))
     assert _rms(narrow[:, 1] - truth3[:, 1]) < 0.85 * err_in[1]
+    assert np.sqrt(2) * _rms(narrow[:, 1, 0]) == pytest.approx(0.15, rel=0.05)
     # stronger: smoother; too short: unchanged
     harder, _ = smooth_joints(truth + noise, FPS, SmoothConfig(strength=100.0))
     assert jerk(harder[:, 1]) < jerk(out[:, 1])
@@ -199,6 +200,9 @@ def test_smooth_state_smooths_each_frame_as_its_typical_joint_asks():
     three = still.copy()
     three[:, 2:, 0] += wave[:, None]
     assert jerk(smooth_state(state, one, FPS, SmoothConfig()).transl[0]) < 0.1 * jerk(state.transl[0])
+    narrow = SmoothConfig(lowpass_s=0.05)  # the low-pass this check was written for
+    assert jerk(smooth_state(state, three, FPS, narrow).transl[0]) > 0.5 * jerk(state.transl[0])
+    # the default's wider low-pass reads the waving joints' motion a little lower (measured 0.49)
     assert jerk(smooth_state(state, three, FPS, SmoothConfig()).transl[0]) > 0.4 * jerk(state.transl[0])
     # too short: the state itself; several problems: refused
     short = _state(3, rng)

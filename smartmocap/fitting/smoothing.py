@@ -67,8 +67,8 @@ class SmoothConfig:
     measured. The fitted joints' error is not white: most of it lies between 1 and 6 Hz, and a
     narrower low-pass counts it as motion (calm joints are smoothed too little); a wider one
     underestimates fast motion's accelerations (a punch is smoothed too much). 0.075 s was chosen
-    on development scenes of training clips (docs/DECISIONS.md "The smoothing's low-pass"); 0.05,
-    the value of earlier versions."""
+    on development scenes of dataset-1 clips, never the benchmark's (docs/DECISIONS.md "The
+    smoothing's low-pass"); 0.05, the value of earlier versions."""
     window_s: float = 0.5
     """Length (seconds) of the window over which the squared accelerations are averaged."""
     floor_mps2: float = 0.1
