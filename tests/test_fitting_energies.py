@@ -423,7 +423,7 @@ def test_camera_ground_penetration_values():
 def test_energy_weights_defaults_are_the_authors():
     w = EnergyWeights()
     assert w.as_dict() == {"2d": 1.0, "motion": 10.0, "pose": 10.0, "betas": 100.0, "joint_smooth": 1.0,
-                           "joint_accel": 0.0, "rot_accel": 0.0, "joint_target": 0.0, "cam_orient_smooth": 1.0,
+                           "joint_accel": 0.0, "rot_accel": 0.0, "joint_target": 0.0, "pose_res": 0.0, "cam_orient_smooth": 1.0,
                            "cam_pos_smooth": 1e5, "ground": 1e4,
                            "cam_ground": 1e4, "contact_height": 0.0, "contact_slide": 0.0}  # the terms not in the paper: 0
     assert set(w.as_dict()) == set(TERM_NAMES)

@@ -25,7 +25,7 @@ from smartmocap.fitting.smoothing import SmoothConfig
 from smartmocap.fitting.swaps import SwapConfig
 from smartmocap.priors.energy import ENERGY_KINDS
 
-GROUPS = ("cameras", "focal", "root", "pose", "betas")
+GROUPS = ("cameras", "focal", "root", "pose", "betas", "pose_res")
 
 
 @dataclass
@@ -36,7 +36,8 @@ class PhaseConfig:
     """Label in logs and summary.json."""
     free: list[str] = field(default_factory=lambda: ["cameras", "root", "pose", "betas"])
     """Variable groups optimized: cameras, focal, root (translation + orientation), pose (pose-VAE
-    latent), betas."""
+    latent), betas, pose_res (a rotation of each joint after the decoded pose, ``problem.py``; the
+    smooth stage's)."""
     anchor_first_root: bool = True
     """Keep frame 0's root translation and orientation fixed (the chunk's origin)."""
     optimizer: Literal["adam", "lbfgs"] = "adam"

@@ -72,16 +72,20 @@ final:
       lbfgs_inner: 20
       weights: *w_all
 # the final stage's last step: the body fitted to its own joints, each joint's trajectory smoothed by
-# the noise and motion measured on it (fitting/smoothing.py), with the contact, ground and pose terms;
-# the cameras stay where the final stage put them
+# the noise and motion measured on it (fitting/smoothing.py), with the contact and ground terms;
+# the cameras stay where the final stage put them. The pose-VAE latent is held where the smoothing
+# put it and each joint turns by its own small rotation after the decoded pose (pose_res, held near
+# zero by w_pose_res): through the latent the fit stopped 1-2 mm short of its target at the feet,
+# frame to frame, which is foot skate and jerk (docs/DECISIONS.md "The smooth stage reaches its target")
 smooth:
   phases:
     - name: s
-      free: [root, pose]
+      free: [root, pose_res]
       anchor_first_root: false
       optimizer: lbfgs
       iters: 15
       lbfgs_inner: 20
-      weights: {w_2d: 0.0, w_motion: 0.0, w_pose: 5.0, w_betas: 0.0, w_joint_smooth: 0.0,
+      weights: {w_2d: 0.0, w_motion: 0.0, w_pose: 0.0, w_betas: 0.0, w_joint_smooth: 0.0,
                 w_joint_target: 1000000.0, w_rot_accel: 0.0001, w_cam_orient_smooth: 0.0, w_cam_pos_smooth: 0.0,
-                w_ground: 10000.0, w_cam_ground: 0.0, w_contact_height: 10000.0, w_contact_slide: 100000.0}
+                w_ground: 10000.0, w_cam_ground: 0.0, w_contact_height: 10000.0, w_contact_slide: 100000.0,
+                w_pose_res: 1000.0}

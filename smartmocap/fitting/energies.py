@@ -65,6 +65,7 @@ TERM_WEIGHTS: dict[str, str] = {
     "joint_accel": "w_joint_accel",
     "rot_accel": "w_rot_accel",
     "joint_target": "w_joint_target",
+    "pose_res": "w_pose_res",
     "cam_orient_smooth": "w_cam_orient_smooth",
     "cam_pos_smooth": "w_cam_pos_smooth",
     "ground": "w_ground",
@@ -338,6 +339,14 @@ def joint_target(joints: Tensor, target: Tensor) -> Tensor:
     return (d * d).sum(-1).mean((-1, -2))
 
 
+def pose_residual(pose_res: Tensor) -> Tensor:
+    """Size of the rotations applied after the decoded pose: ``pose_res (..., T, J, 3)`` axis-angle
+    -> ``(...)`` (rad^2), the mean over frames and joints of ``||r||^2``."""
+    if pose_res.dim() < 3 or pose_res.shape[-1] != 3:
+        raise ValueError(f"pose_res must be (..., T, J, 3); got {tuple(pose_res.shape)}")
+    return (pose_res * pose_res).sum(-1).mean((-1, -2))
+
+
 def camera_smoothness(R_w2c: Tensor, centers_w: Tensor, moving: Tensor | Any,
                       rotation: str = "chordal") -> tuple[Tensor, Tensor]:
     """Camera motion smoothness E_COS, E_CPS of the moving cameras.
@@ -481,6 +490,9 @@ class EnergyWeights:
     """:func:`joint_acceleration` (m^2/s^4; not in the paper: 0 = the authors' method)."""
     w_joint_target: float = 0.0
     """:func:`joint_target` (m^2; not in the paper): the smooth stage's pull to the smoothed joints."""
+    w_pose_res: float = 0.0
+    """:func:`pose_residual` (rad^2; not in the paper): holds the ``pose_res`` group (the smooth
+    stage's rotations after the decoded pose, ``problem.py``) near zero."""
     w_rot_accel: float = 0.0
     """:func:`rotation_acceleration` of every joint's global rotation (rad^2/s^4; not in the
     paper: 0 = the authors' method)."""

@@ -2,7 +2,11 @@
 
 :class:`BodyParams` holds the person, in each problem's own world (Z-up, ground z = 0):
 ``transl (N, T, 3)`` (SMPL translation), ``root6d (N, T, 6)`` (root orientation, body -> world),
-``pose_z (N, T, Z)`` (pose-VAE latent, decoded to the 21 local joint rotations), ``betas (N, 10)``.
+``pose_z (N, T, Z)`` (pose-VAE latent, decoded to the 21 local joint rotations), ``betas (N, 10)``,
+and, where a stage frees the ``pose_res`` group, ``pose_res (N, T, 21, 3)``: an axis-angle rotation
+of each joint applied after the decoded one (``R_local = decode(pose_z) @ exp(pose_res)``; zero at
+the start, held near it by ``w_pose_res``), so the smooth stage can reach joints the decoder's
+poses do not (docs/DECISIONS.md "The smooth stage reaches its target").
 :class:`FitProblem` pairs them with a :class:`~smartmocap.fitting.rig.CameraRig` and evaluates
 the energy (``fitting/energies.py``) with ONE body evaluation per step
 (``BodyModel.joints_points_rotations``: joints, keypoint vertices and global rotations together)
@@ -30,7 +34,7 @@ from smartmocap.errors import InputError
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.rig import CameraRig
 from smartmocap.geometry.cameras import project
-from smartmocap.geometry.rotations import matrix_to_rot6d, rot6d_to_matrix
+from smartmocap.geometry.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
 FOOT_POINT_NAMES = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
 
@@ -38,23 +42,29 @@ FOOT_POINT_NAMES = ("left_big_toe", "left_small_toe", "left_heel", "right_big_to
 class BodyParams(nn.Module):
     """The person's parameters of N problems over T frames (module docstring)."""
 
-    def __init__(self, transl: Tensor, global_orient: Tensor, pose_z: Tensor, betas: Tensor):
+    def __init__(self, transl: Tensor, global_orient: Tensor, pose_z: Tensor, betas: Tensor,
+                 residual: bool = False):
         super().__init__()
         self.transl = nn.Parameter(transl.detach().clone())  # (N, T, 3)
         self.root6d = nn.Parameter(matrix_to_rot6d(global_orient).detach().clone())  # (N, T, 6)
         self.pose_z = nn.Parameter(pose_z.detach().clone())  # (N, T, Z)
         self.betas = nn.Parameter(betas.detach().clone())  # (N, 10)
+        self.pose_res = nn.Parameter(transl.new_zeros(transl.shape[:2] + (21, 3))) if residual else None  # (N, T, 21, 3)
 
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.transl.shape[0]), int(self.transl.shape[1])
 
     def groups(self) -> dict[str, list[nn.Parameter]]:
-        return {"root": [self.transl, self.root6d], "pose": [self.pose_z], "betas": [self.betas]}
+        return {"root": [self.transl, self.root6d], "pose": [self.pose_z], "betas": [self.betas],
+                "pose_res": [] if self.pose_res is None else [self.pose_res]}
 
     def decode(self, pose_vae) -> dict[str, Tensor]:
         """``global_orient (N, T, 3, 3)``, ``body_pose (N, T, 21, 3, 3)``, ``transl (N, T, 3)``, ``betas (N, 10)``."""
-        return {"global_orient": rot6d_to_matrix(self.root6d), "body_pose": pose_vae.decode_matrot(self.pose_z),
+        body_pose = pose_vae.decode_matrot(self.pose_z)  # (N, T, 21, 3, 3)
+        if self.pose_res is not None:
+            body_pose = body_pose @ axis_angle_to_matrix(self.pose_res).to(body_pose.dtype)
+        return {"global_orient": rot6d_to_matrix(self.root6d), "body_pose": body_pose,
                 "transl": self.transl, "betas": self.betas}
 
 
@@ -220,6 +230,8 @@ class FitProblem(nn.Module):
                 terms["motion"] = E.motion_prior(feats, ctx.motion_prior, ctx.motion_energy)
         if w.w_pose:
             terms["pose"] = E.pose_prior(self.body.pose_z)
+        if w.w_pose_res and self.body.pose_res is not None:
+            terms["pose_res"] = E.pose_residual(self.body.pose_res)
         if w.w_betas:
             terms["betas"] = E.betas_prior(posed["betas"])
         if w.w_joint_smooth:

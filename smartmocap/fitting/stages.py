@@ -97,7 +97,7 @@ def _optimizer_factory(problem: FitProblem, phase: PhaseConfig, free: set[str], 
     groups = problem.groups()
     cam_params = [p for g in ("cameras", "focal") if g in free for p in groups[g] if any(p is q for q in params)]
     time_params = [p for p in groups.get("time", []) if "time" in free]
-    body_params = [p for g in ("root", "pose", "betas") if g in free for p in groups[g]]
+    body_params = [p for g in ("root", "pose", "betas", "pose_res") if g in free for p in groups[g]]
 
     def make(scale: float) -> torch.optim.Optimizer:
         if phase.optimizer == "lbfgs":
@@ -250,7 +250,9 @@ def optimize(state: State, data: FitData, ctx: EnergyContext, stage_cfg: StageCo
     cdata = data.chunk(state.starts, L, state.lengths)
     focal_free = focal_cameras(cfg, data)
     refine = focal_free is not None and not cfg.known_cameras
-    problem = state.problem(data.moving, data.K, refine_focal=refine, time_free=time_free, focal_free=focal_free)
+    residual = any("pose_res" in ph.free for ph in stage_cfg.phases)
+    problem = state.problem(data.moving, data.K, refine_focal=refine, time_free=time_free, focal_free=focal_free,
+                            residual=residual)
     problem.contacts = label_state(state, ctx, cfg.ground)
     problem.joint_target = joint_target
     reps = run_stage(problem, cdata, ctx, stage_cfg, stage, fixed_cameras=cfg.known_cameras, progress=cfg.progress,

@@ -58,11 +58,14 @@ class State:
                    time_shift=None if problem.rig.time_shift is None else problem.rig.time_shifts().detach().clone())
 
     def problem(self, moving: torch.Tensor, K: torch.Tensor, refine_focal: bool = False,
-                time_free: torch.Tensor | None = None, focal_free: torch.Tensor | None = None) -> FitProblem:
+                time_free: torch.Tensor | None = None, focal_free: torch.Tensor | None = None,
+                residual: bool = False) -> FitProblem:
         """A :class:`FitProblem` initialized from this state (``moving (C,)``, ``K (C, 3, 3)``;
         ``time_free (C,)``: refine those cameras' clocks, from this state's ``time_shift``). A
-        state with a ``time_shift`` keeps it in the problem even without ``time_free`` (held)."""
-        body = BodyParams(self.transl, self.global_orient, self.pose_z, self.betas)
+        state with a ``time_shift`` keeps it in the problem even without ``time_free`` (held).
+        ``residual``: the body gets the ``pose_res`` rotations (zero; ``problem.py``), which its
+        ``body_pose`` then holds and its ``pose_z`` does not."""
+        body = BodyParams(self.transl, self.global_orient, self.pose_z, self.betas, residual=residual)
         if time_free is None and self.time_shift is not None:
             time_free = torch.ones(self.time_shift.shape[1], dtype=torch.bool)
         rig = CameraRig(moving, self.R_w2c, self.t_w2c, K, refine_focal=refine_focal, time_free=time_free,
