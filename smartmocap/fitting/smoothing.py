@@ -33,8 +33,9 @@ pentadiagonal solve per joint and axis (:func:`smooth_tracks`). A calm joint is 
 fast one barely. The final stage then fits the body to these joints (``fit.py``, the ``smooth``
 stage: the joint target with the contact and ground terms, each joint turned by its own small
 rotation after the decoded pose, ``problem.py`` ``pose_res``, so the body reaches the target the
-pose latent alone stops short of), so the body's parameters, feet and contacts follow. That fit starts from the body's parameters smoothed the same way
-(:func:`smooth_state`, each frame as its typical joint asks): a fit that stops short
+pose latent alone stops short of), so the body's parameters, feet and contacts follow. That fit
+starts from the body's parameters smoothed the same way (:func:`smooth_state`, each frame as its
+typical joint asks): a fit that stops short
 of its target leaves part of the distance it started from, so it must start from a smooth body,
 or the rest of the start's jitter stays in the motion (docs/DECISIONS.md).
 """
