@@ -20,6 +20,7 @@ from smartmocap.fitting.smoothing import (
     smooth_state,
     smooth_tracks,
     smoothing_weights,
+    widen_runs,
 )
 from smartmocap.fitting.state import State
 
@@ -301,3 +302,38 @@ def test_a_rolling_foot_labelled_in_contact_is_let_go():
     assert err(gauss) > 0.05
     still = t < 0.9  # and where it stands, it stands
     assert float(np.abs(np.diff(heavy[still, j], axis=0)).max()) < 0.0005
+
+
+def test_widen_runs_known_values():
+    c = np.array([0, 0, 1, 1, 0, 0, 0, 1, 0], bool)[:, None]
+    assert widen_runs(c, 0)[:, 0].astype(int).tolist() == [0, 0, 1, 1, 0, 0, 0, 1, 0]
+    assert widen_runs(c, 1)[:, 0].astype(int).tolist() == [0, 1, 1, 1, 1, 0, 1, 1, 1]  # clipped at the end
+    assert widen_runs(c, 2)[:, 0].all()
+    two = np.stack([c[:, 0], np.zeros(9, bool)], 1)
+    assert not widen_runs(two, 3)[:, 1].any()  # each column on its own
+    with pytest.raises(ValueError, match="planted_margin"):
+        SmoothConfig(planted_margin=-1).validate()
+    with pytest.raises(ValueError, match="planted_margin"):
+        SmoothConfig(planted_margin=True).validate()
+
+
+def test_a_landing_foot_labelled_late_is_held_from_its_first_still_frame():
+    """A foot that stops dead at frame 40 and stays, its contact labelled from frame 42 on (the
+    fit's rule labels a landing late): with the default margin the smoothed foot moves less over
+    frames 40-42 than with the labels as they are, and it is still for the rest of the plant."""
+    rng = np.random.default_rng(11)
+    T = 90
+    path = np.minimum(np.arange(T), 40) * 0.03  # 0.9 m/s, then still from frame 40
+    x = np.zeros((T, 22, 3))
+    x[:, :, 0] = path[:, None]
+    x = x + rng.normal(0.0, 0.002, x.shape)
+    contacts = np.zeros((T, 4), bool)
+    contacts[42:, 0] = True
+    j = CONTACT_INDEX[0]
+    late, _ = smooth_joints(x, FPS, SmoothConfig(planted_margin=0), contacts)
+    wide, _ = smooth_joints(x, FPS, SmoothConfig(), contacts)
+    edge = lambda s: float(np.linalg.norm(np.diff(s[39:44, j], axis=0), axis=-1).sum())  # noqa: E731  (m moved over the landing)
+    still = lambda s: float(np.abs(s[44:, j, 0] - 1.2).max())  # noqa: E731
+    assert edge(wide) < edge(late)
+    assert still(wide) < 0.01
+    assert SmoothConfig().planted_margin == 1

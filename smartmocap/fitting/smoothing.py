@@ -90,6 +90,13 @@ class SmoothConfig:
     """Degrees of freedom of that Student-t (1: Cauchy, the measured 0.9 rounded; ``.inf``: a
     Gaussian of std ``planted_speed``). Heavy tails hold a still foot to a fraction of a millimetre
     and let a rolling one go; solved by reweighting (``planted_iters``)."""
+    planted_margin: int = 1
+    """Frames added to each end of a contact run for the planted prior. The fit's contact rule
+    (``fitting/ground.py``: slower than 0.6 m/s by central differences, the sole within 3 cm)
+    labels a landing foot a frame late and a lifting one a frame early, and the acceleration prior
+    then rounds off the foot's stop: on development walks the fitted feet skated 26-87 cm/s in
+    those edge frames against the truth's 12-22 (docs/DECISIONS.md "The edges of a contact"). 0:
+    the labels as they are."""
     planted_iters: int = 6
     """Reweighting rounds of the planted prior (iteratively reweighted least squares from a
     planted start, every labelled step weighed as zero; 1 with a Gaussian)."""
@@ -107,6 +114,9 @@ class SmoothConfig:
         v = self.planted_iters
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise ValueError(f"smoothing.planted_iters must be an integer >= 1 (got {v!r})")
+        v = self.planted_margin
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"smoothing.planted_margin must be an integer >= 0 (got {v!r})")
 
 
 def joint_noise_std(joints_w: np.ndarray) -> np.ndarray:
@@ -201,6 +211,17 @@ def planted_weights(steps: np.ndarray, delta: np.ndarray, scale: float, dof: flo
     return d2 * (dof + 1.0) / (dof * scale**2 + np.asarray(steps, np.float64) ** 2)
 
 
+def widen_runs(labels: np.ndarray, margin: int) -> np.ndarray:
+    """``labels (T, P)`` bool -> the same with every run of True extended by ``margin`` frames at
+    each end (clipped to the sequence)."""
+    c = np.asarray(labels, bool)
+    out = c.copy()
+    for m in range(1, min(int(margin), max(len(c) - 1, 0)) + 1):
+        out[m:] |= c[:-m]
+        out[:-m] |= c[m:]
+    return out
+
+
 def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts: np.ndarray | None = None
                   ) -> tuple[np.ndarray, dict[str, float]]:
     """Each joint's trajectory smoothed (module docstring): ``joints_w (T, J, 3)`` -> ``(smoothed
@@ -209,7 +230,8 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
     the steps where it weighs at least half its full weight on every axis, ``|step| <= sqrt(dof)
     scale``; the rest it let go as a foot that rolls or slides).
     ``contacts (T, 4)`` bool: the contact joints' labels (``data/amass.py`` ``CONTACT_INDEX``
-    order, ``fitting/ground.py``); between two frames in contact a joint's step gets the prior of
+    order, ``fitting/ground.py``), each run widened by ``cfg.planted_margin`` frames
+    (:func:`widen_runs`); between two frames in contact a joint's step gets the prior of
     a planted foot (a Student-t of scale ``cfg.planted_speed`` and ``cfg.planted_dof`` degrees of
     freedom per axis, :func:`planted_weights`, solved by ``cfg.planted_iters`` reweighted solves
     of the contact joints' tracks from a planted start), so a foot standing still does
@@ -223,7 +245,7 @@ def smooth_joints(joints_w: np.ndarray, fps: float, cfg: SmoothConfig, contacts:
     s = smooth_tracks(x.reshape(T, J * 3), np.repeat(w, 3, axis=1)).reshape(T, J, 3)
     info: dict[str, float] = {}
     if contacts is not None and cfg.planted_speed > 0:
-        c = np.asarray(contacts, bool)[:T]
+        c = widen_runs(np.asarray(contacts, bool)[:T], cfg.planted_margin)
         both = c[1:] & c[:-1]  # (T-1, 4)
         feet = [(k, j) for k, j in enumerate(CONTACT_INDEX) if j < J and both[:, k].any()]
         if feet:
