@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from smartmocap.body.model import load_body_model
+from smartmocap.errors import InputError
 from smartmocap.fitting import energies as E
 from smartmocap.fitting.config import FitConfig, PhaseConfig, StageConfig
 from smartmocap.fitting.problem import BodyParams
@@ -113,5 +114,5 @@ def test_pose_res_is_a_known_group_and_a_misspelt_one_is_refused():
     cfg.smooth = StageConfig(phases=[PhaseConfig(name="s", free=["root", "pose_res"], optimizer="lbfgs")])
     cfg.validate()
     cfg.smooth = StageConfig(phases=[PhaseConfig(name="s", free=["root", "pose_resid"])])
-    with pytest.raises(Exception, match="unknown variable group.*pose_resid"):
+    with pytest.raises(InputError, match="unknown variable group.*pose_resid"):
         cfg.validate()

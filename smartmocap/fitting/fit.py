@@ -97,7 +97,9 @@ def fit(cfg: FitConfig, on_stage: Callable[[StageEvent], None] | None = None, se
         run.summary.setdefault("sync_refined", {})["final_shift_frames"] = moved
         step = float(data.frame_ids[1] - data.frame_ids[0]) if data.num_frames > 1 else 1.0
         state = _retime(replace(state, time_shift=None), moved["body_lag"] / step)
-        data, _ = fix_swaps(state, data, ctx, cfg.swaps)  # the resampled detections' swaps undone again
+        # the resampled detections' swaps undone again (posed from pose_z: without the smooth
+        # phase's pose_res rotations, millimetres that do not decide a left/right swap)
+        data, _ = fix_swaps(state, data, ctx, cfg.swaps)
     run.summary["ground"] = run.init_info.pop("final_ground", None)  # the result's levelling
     run.summary["smoothing"] = run.init_info.pop("final_smoothing", None)
     run.summary["cameras_resolved"] = run.init_info.pop("final_resolve", None)
